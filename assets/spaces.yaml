@@ -1,0 +1,112 @@
+# Intervention spaces and sampling distributions for the pushing tasks.
+#
+# A space maps intervention variables to [low, high] bounds. Each bound is a number (the same for every
+# dimension) or a list: either the variable's full dimension or a shorter list that is repeated
+# (joint_positions take three values per finger). A fixed value is written as a single number or list.
+# `null` in goal_position's z means "resting on the floor" (half the goal's height).
+# `isotropic: true` samples one value for all dimensions (a cube instead of a cuboid).
+# `base: NAME` starts from another entry and overrides its variables.
+#
+# Angles in rad, lengths in m, masses in kg. Positions are cylindrical: (r, theta) about the arena centre;
+# goal z is the centre's height above the floor.
+
+spaces:
+  # CausalWorld's pushing spaces (space A trains, space B is held out). Block friction has no space in
+  # CausalWorld's pushing task; it is given the floor's ranges here.
+  A:
+    joint_positions: [[-1.57, -1.2, -3.0], [-0.69, 0.0, 0.0]]
+    block_size: [0.055, 0.075]
+    goal_size: [0.055, 0.075]
+    block_mass: [0.015, 0.045]
+    block_friction: [0.3, 0.6]
+    floor_friction: [0.3, 0.6]
+    block_position: [[0.0, -3.141592653589793], [0.11, 3.141592653589793]]
+    block_yaw: [-3.141592653589793, 3.141592653589793]
+    goal_position: [[0.0, -3.141592653589793, null], [0.11, 3.141592653589793, null]]
+    goal_yaw: [-3.141592653589793, 3.141592653589793]
+  B:
+    joint_positions: [[-0.69, 0.0, 0.0], [1.0, 1.57, 3.0]]
+    block_size: [0.075, 0.095]
+    goal_size: [0.075, 0.095]
+    block_mass: [0.045, 0.1]
+    block_friction: [0.6, 0.8]
+    floor_friction: [0.6, 0.8]
+    block_position: [[0.11, -3.141592653589793], [0.15, 3.141592653589793]]
+    block_yaw: [-3.141592653589793, 3.141592653589793]
+    goal_position: [[0.11, -3.141592653589793, null], [0.15, 3.141592653589793, null]]
+    goal_yaw: [-3.141592653589793, 3.141592653589793]
+  # A_B, CausalWorld's pushing default, is the per-dimension union of A and B (built in code).
+
+  # Everything the paper's tasks and their out-of-distribution evaluations reach.
+  paper:
+    joint_positions: [[-1.57, -1.2, -3.0], [1.0, 1.57, 3.0]]
+    block_size: [0.015, 0.115]
+    goal_size: [0.015, 0.115]
+    block_mass: [0.015, 0.6]
+    block_friction: [0.3, 0.8]
+    floor_friction: [0.3, 0.8]
+    block_position: [[0.0, -3.141592653589793], [0.15, 3.141592653589793]]
+    block_yaw: [-3.141592653589793, 3.141592653589793]
+    goal_position: [[0.0, -3.141592653589793, 0.0], [0.17, 3.141592653589793, 0.3]]
+    goal_yaw: [-3.141592653589793, 3.141592653589793]
+
+distributions:
+  # CausalWorld's default pushing task: 0.065 m cube of 0.02 kg at (0, -0.08), goal at (0, +0.08).
+  causalworld_default:
+    block_size: 0.065
+    block_mass: 0.02
+    block_position: [0.08, -1.5707963267948966]
+    block_yaw: 0.0
+    goal_position: [0.08, 1.5707963267948966, null]
+    goal_yaw: 0.0
+
+  # The paper's preliminary task (Table 1, first column): every variable fixed. Its goal height 0.0375 m
+  # is half of Table 1's 0.075 m block, so the paper's fixed block is taken to be a 0.075 m cube.
+  paper_fixed:
+    base: causalworld_default
+    block_size: 0.075
+    block_mass: 0.15
+    goal_position: [0.08, 1.5707963267948966, 0.0375]
+
+  # Task 1, random size (goal tied to the block). Table 1 gives [0.015, 0.095] for both the intermediate
+  # and the advanced stage; the text says "sampled independently from 0.035 to 0.095". The intermediate
+  # stage is read as cubes ("a fixed size or minor shape variations"), the advanced one as free cuboids.
+  size_intermediate:
+    base: paper_fixed
+    block_size: {low: 0.015, high: 0.095, isotropic: true}
+    goal_position: [0.08, 1.5707963267948966, null]
+  size_advanced:
+    base: size_intermediate
+    block_size: [0.015, 0.095]
+  size_advanced_text:
+    base: size_intermediate
+    block_size: [0.035, 0.095]
+  # 67 % wider than the text's range, as the paper widened it for testing.
+  size_ood:
+    base: size_intermediate
+    block_size: [0.015, 0.115]
+
+  # Task 2, random goal.
+  goal_intermediate:
+    base: paper_fixed
+    goal_position: [[0.04, 0.0, 0.0375], [0.12, 3.141592653589793, 0.0375]]
+  goal_advanced:
+    base: paper_fixed
+    goal_position: [[0.0, -3.141592653589793, 0.0375], [0.15, 3.141592653589793, 0.0375]]
+    goal_yaw: [-3.141592653589793, 3.141592653589793]
+  # 13 % wider radius; goals with less than half their area in the arena box are resampled.
+  goal_ood:
+    base: goal_advanced
+    goal_position: [[0.0, -3.141592653589793, 0.0375], [0.17, 3.141592653589793, 0.0375]]
+
+  # Task 3, random mass (not observed by the agent).
+  mass_intermediate:
+    base: paper_fixed
+    block_mass: [0.05, 0.25]
+  mass_advanced:
+    base: paper_fixed
+    block_mass: [0.015, 0.5]
+  # 21 % wider.
+  mass_ood:
+    base: paper_fixed
+    block_mass: [0.015, 0.6]

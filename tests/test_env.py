@@ -1,0 +1,104 @@
+"""The Gymnasium face of the environment: registration, checker, determinism, rendering, physics guard."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from trifinger_mj.env import PhysicsError, TriFingerEnv
+
+ENV_IDS = ["TriFingerPush-v0", "TriFingerPushFixed-v0", "TriFingerPushSize-v0", "TriFingerPushGoal-v0",
+           "TriFingerPushMass-v0", "TriFingerGrasp-v0"]
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.filterwarnings("ignore:.*Box observation space (minimum|maximum) value is.*infinity")
+def test_env_checker_passes(env_id):
+    check_env(gym.make(env_id).unwrapped, skip_render_check=True)
+
+
+@pytest.mark.parametrize("env_id", ["TriFingerPushSize-v0", "TriFingerPushGoal-v0"])
+def test_same_seed_same_trajectory(env_id):
+    def rollout(seed):
+        env = gym.make(env_id)
+        obs, _ = env.reset(seed=seed)
+        actions = np.random.default_rng(seed).uniform(-1, 1, (60, 9)).astype(np.float32)
+        trajectory, rewards = [obs], []
+        for action in actions:
+            obs, reward, *_ = env.step(action)
+            trajectory.append(obs)
+            rewards.append(reward)
+        obs, _ = env.reset()  # the second episode's draw is seeded too
+        trajectory.append(obs)
+        return np.array(trajectory), np.array(rewards)
+
+    a, b, c = rollout(3), rollout(3), rollout(4)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_info_carries_success_measures_and_reward_terms():
+    env = gym.make("TriFingerPush-v0")
+    _, info = env.reset(seed=0, options={"interventions": {"goal_position": [0.08, -np.pi / 2, float("nan")]}})
+    assert info["fractional_success"] == pytest.approx(1.0) and info["iou"] == pytest.approx(1.0)
+    assert info["success"]
+    _, reward, _, _, info = env.step(np.zeros(9, np.float32))
+    assert {"fractional_success", "iou", "success", "reward_fingertips", "reward_block_to_goal",
+            "reward_orientation", "reward_success"} <= set(info)
+    assert reward == pytest.approx(sum(v for k, v in info.items() if k.startswith("reward_")))
+    env = gym.make("TriFingerGrasp-v0")
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(np.zeros(9, np.float32))
+    assert {"reward_distance", "reward_block_motion", "reward_approach", "fractional_success"} <= set(info)
+    assert reward < 0
+
+
+def test_skip_frame_and_episode_length():
+    env = gym.make("TriFingerPush-v0", skip_frame=3)
+    assert env.unwrapped.dt == pytest.approx(0.012)
+    assert env.unwrapped.max_episode_steps == 833
+    env = gym.make("TriFingerPush-v0", episode_seconds=2.0)
+    assert env.unwrapped.max_episode_steps == 50
+
+
+def test_constructor_errors():
+    with pytest.raises(ValueError, match="render_mode must be None or 'rgb_array', got 'human'"):
+        TriFingerEnv(render_mode="human")
+    with pytest.raises(ValueError, match=r"observe_context: unknown \['colour'\]"):
+        TriFingerEnv(observe_context=("colour",))
+    with pytest.raises(ValueError, match="episode_seconds must be positive"):
+        TriFingerEnv(episode_seconds=0)
+    with pytest.raises(ValueError, match=r"reset options: unknown keys \['intervention'\]"):
+        TriFingerEnv().reset(options={"intervention": {}})
+
+
+def test_render_rgb_array_offscreen():
+    env = gym.make("TriFingerPush-v0", render_mode="rgb_array", width=96, height=64)
+    env.reset(seed=0)
+    frame = env.render()
+    env.close()
+    assert frame.shape == (64, 96, 3) and frame.dtype == np.uint8
+    assert frame.std() > 5  # a scene, not a blank buffer
+
+
+def test_physics_blow_up_raises(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the working directory
+    env = gym.make("TriFingerPush-v0")
+    env.reset(seed=0)
+    env.unwrapped.sim.data.qvel[:] = 1e12  # MuJoCo will reset itself on the next step
+    with pytest.raises(PhysicsError, match="diverged .* MuJoCo reset it"):
+        env.step(np.zeros(9, np.float32))
+
+
+def test_block_pushed_by_fingers_moves():
+    """A smoke test of contact: closing all fingers on the block displaces it."""
+    env = gym.make("TriFingerPush-v0")
+    env.reset(seed=0)
+    start = env.unwrapped.sim.block_position.copy()
+    rng = np.random.default_rng(1)
+    moved = 0.0
+    for _ in range(250):
+        env.step(rng.uniform(-1, 1, 9).astype(np.float32))
+        moved = max(moved, np.linalg.norm(env.unwrapped.sim.block_position - start))
+    assert moved > 0.005

@@ -1,0 +1,187 @@
+"""Gymnasium environment: the TriFinger pushes (or grasps) a block, with CausalWorld's interventions and clock."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from trifinger_mj import interventions as iv
+from trifinger_mj.sim import (
+    DEFAULT_BLOCK_FRICTION,
+    DEFAULT_FLOOR_FRICTION,
+    FLOOR_HEIGHT,
+    REST_JOINT_POSITIONS,
+    TriFingerSim,
+)
+from trifinger_mj.task import AABB, SUCCESS_THRESHOLD, GraspReward, Observer, PushReward, aabb, make_task, overlap
+
+CONTEXT_VARIABLES = ("block_mass", "block_friction", "floor_friction")
+MAX_RESAMPLES = 10  # CausalWorld retries an infeasible intervention 5 times; samplers here draw up to 10
+
+
+class PhysicsError(RuntimeError):
+    """The simulation diverged (MuJoCo reset itself) or the block left the arena through the floor."""
+
+
+class TriFingerEnv(gym.Env):
+    """CausalWorld's pushing task on a MuJoCo TriFinger edu.
+
+    Every reset starts from the defaults (CausalWorld's pushing task), applies one draw of `distribution`,
+    then `options["interventions"]`. Values are checked against `intervention_space`.
+
+    Args:
+        task: "push" or "grasp" (the paper's pre-training task, Eqn 3).
+        reward: push reward preset ("paper" = Eqn 2, "causalworld", "causalworld_sac") or PushReward weights.
+        skip_frame: physics steps (4 ms each) per env step; 10 gives CausalWorld's 25 Hz.
+        episode_seconds: simulated seconds per episode (10 in CausalWorld).
+        intervention_space: "A", "B", "A_B", "paper" or a mapping of variable -> [low, high].
+        distribution: sampled at every reset; a name from assets/spaces.yaml, a mapping, or None (defaults only).
+        observe_context: hidden variables appended to the observation (context-aware), e.g. ("block_mass",).
+        tie_goal_size: the goal silhouette follows the block's size.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        task: str = "push",
+        reward: str | PushReward | GraspReward | None = None,
+        skip_frame: int = 10,
+        episode_seconds: float = 10.0,
+        intervention_space: str | Mapping[str, Any] = "A_B",
+        distribution: str | Mapping[str, Any] | None = None,
+        observe_context: Sequence[str] = (),
+        tie_goal_size: bool = True,
+        render_mode: str | None = None,
+        width: int = 256,
+        height: int = 256,
+        camera: str = "perspective",
+    ) -> None:
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if episode_seconds <= 0:
+            raise ValueError(f"episode_seconds must be positive, got {episode_seconds!r}")
+        unknown = [name for name in observe_context if name not in CONTEXT_VARIABLES]
+        if unknown:
+            raise ValueError(f"observe_context: unknown {unknown}; allowed: {list(CONTEXT_VARIABLES)}")
+        self.task = make_task(task, reward)
+        self.sim = TriFingerSim(skip_frame)
+        self.space = iv.as_space(intervention_space, "space")
+        self.distribution = iv.as_space(distribution, "distribution") if distribution is not None else {}
+        iv.check_within(self.distribution, self.space, "distribution")
+        self.tie_goal_size = tie_goal_size
+        self.dt = self.sim.control_dt
+        self.episode_seconds = float(episode_seconds)
+        self.max_episode_steps = int(round(episode_seconds / self.dt))
+
+        context = []
+        for name in observe_context:
+            bounds = self.space.get(name, iv.Range(np.zeros(1), np.zeros(1)))
+            context.append((name, float(bounds.low[0]), float(bounds.high[0])))
+        self._observer = Observer(self.episode_seconds, context)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self._observer.size,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (9,), np.float32)
+
+        self.render_mode = render_mode
+        self._render_size = (height, width)
+        self._camera = camera
+        self._renderer: mujoco.Renderer | None = None
+        self._steps = 0
+        self._goal_aabb = self._compute_goal_aabb()
+        self._defaults = {name: r.low for name, r in iv.distribution("causalworld_default").items()}
+        self._defaults["block_friction"] = np.array([DEFAULT_BLOCK_FRICTION])
+        self._defaults["floor_friction"] = np.array([DEFAULT_FLOOR_FRICTION])
+        self._defaults["joint_positions"] = REST_JOINT_POSITIONS
+
+    # ---------------------------------------------------------------------------------------- API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"interventions"}
+        if unknown:
+            raise ValueError(f"reset options: unknown keys {sorted(unknown)}; allowed: ['interventions']")
+        requested = iv.validate(options.get("interventions", {}), self.space, self.tie_goal_size)
+        snapshot = self.sim.snapshot()
+        for attempt in range(MAX_RESAMPLES):
+            values = {**self._defaults, **iv.sample(self.distribution, self.np_random), **requested}
+            self.sim.reset()
+            iv.apply(self.sim, values, self.tie_goal_size)
+            self._goal_aabb = self._compute_goal_aabb()
+            problem = iv.infeasibility(self.sim, self._goal_aabb)
+            if problem is None:
+                break
+            if not self.distribution or set(self.distribution) <= set(requested):
+                break  # nothing random to redraw: the requested values themselves are infeasible
+        if problem is not None:
+            self.sim.restore(snapshot)
+            self._goal_aabb = self._compute_goal_aabb()
+            raise iv.InfeasibleInterventionError(f"reset: {problem} (after {attempt + 1} draw(s))")
+        self._steps = 0
+        self.task.reset(self.sim)
+        fractional, iou = overlap(self._block_aabb(), self._goal_aabb)
+        info = {"fractional_success": fractional, "iou": iou, "success": fractional > SUCCESS_THRESHOLD}
+        return self._observer(self.sim, self.episode_seconds), info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self.sim.step(action)
+        self._steps += 1
+        self._check_physics()
+        fractional, iou = overlap(self._block_aabb(), self._goal_aabb)
+        reward, terms = self.task.reward(self.sim, fractional, iou, self.dt)
+        observation = self._observer(self.sim, self.episode_seconds - self._steps * self.dt)
+        info = {"fractional_success": fractional, "iou": iou, "success": fractional > SUCCESS_THRESHOLD}
+        for name, value in terms.items():
+            info[f"reward_{name}"] = value
+        return observation, reward, False, self._steps >= self.max_episode_steps, info
+
+    def do_intervention(self, values: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        """Apply interventions now, mid-episode. Invalid values raise ValueError and change nothing.
+
+        As in CausalWorld, the reward's "previous" values are not reset. Returns the validated values.
+        """
+        checked = iv.validate(values, self.space, self.tie_goal_size)
+        snapshot = self.sim.snapshot()
+        iv.apply(self.sim, checked, self.tie_goal_size)
+        goal_aabb = self._compute_goal_aabb()
+        problem = iv.infeasibility(self.sim, goal_aabb)
+        if problem is not None:
+            self.sim.restore(snapshot)
+            raise iv.InfeasibleInterventionError(f"intervention {sorted(checked)} rejected: {problem}")
+        self._goal_aabb = goal_aabb
+        return checked
+
+    def observation(self) -> np.ndarray:
+        """The current observation (for example right after do_intervention)."""
+        return self._observer(self.sim, self.episode_seconds - self._steps * self.dt)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.sim.model, *self._render_size)
+        self._renderer.update_scene(self.sim.data, camera=self._camera)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ----------------------------------------------------------------------------------- helpers
+    def _block_aabb(self) -> AABB:
+        return aabb(self.sim.block_position, self.sim.block_rotation, self.sim.block_size)
+
+    def _compute_goal_aabb(self) -> AABB:
+        return aabb(self.sim.goal_position, self.sim.goal_rotation, self.sim.goal_size)
+
+    def _check_physics(self) -> None:
+        if self.sim.diverged():
+            raise PhysicsError(
+                f"the simulation diverged at step {self._steps} of the episode and MuJoCo reset it "
+                f"(warnings: {self.sim.physics_warnings()})"
+            )
+        if self.sim.block_position[2] < FLOOR_HEIGHT - 0.05:
+            raise PhysicsError(f"the block fell through the floor (z = {self.sim.block_position[2]:.3f} m)")

@@ -1,0 +1,276 @@
+"""Intervention variables, their spaces, sampling, validation, and how each one changes the simulation.
+
+Spaces and distributions are data (assets/spaces.yaml); this module gives them types and meaning.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from trifinger_mj.paths import asset
+from trifinger_mj.sim import FLOOR_HEIGHT, NUM_JOINTS, TriFingerSim
+
+# Name -> dimension. Positions are cylindrical (r, theta); goal_position adds the centre height z.
+VARIABLES: dict[str, int] = {
+    "joint_positions": NUM_JOINTS,
+    "block_size": 3,
+    "block_mass": 1,
+    "block_friction": 1,
+    "floor_friction": 1,
+    "block_position": 2,
+    "block_yaw": 1,
+    "goal_position": 3,
+    "goal_yaw": 1,
+    "goal_size": 3,
+}
+
+# Validity, as CausalWorld checks it after an intervention.
+MAX_BLOCK_PENETRATION = 0.03  # m
+MAX_ROBOT_PENETRATION = 0.0095  # m
+ARENA_LOW = np.array([-0.15, -0.15, 0.0])  # floor-relative box that goals must half lie in
+ARENA_HIGH = np.array([0.15, 0.15, 0.3])
+MIN_GOAL_FRACTION_IN_ARENA = 0.5
+
+
+class InfeasibleInterventionError(ValueError):
+    """The values are in range, but the resulting configuration is physically invalid."""
+
+
+@dataclass(frozen=True)
+class Range:
+    """Closed interval per dimension. NaN in goal_position's z means "resting on the floor"."""
+
+    low: np.ndarray
+    high: np.ndarray
+    isotropic: bool = False  # sample one value for all dimensions
+
+    def contains(self, value: np.ndarray, tolerance: float = 1e-9) -> bool:
+        known = ~np.isnan(self.low)
+        return bool(
+            np.all(value[known] >= self.low[known] - tolerance)
+            and np.all(value[known] <= self.high[known] + tolerance)
+        )
+
+    def covers(self, other: Range) -> bool:
+        known = ~np.isnan(self.low) & ~np.isnan(other.low)
+        return bool(np.all(other.low[known] >= self.low[known] - 1e-9) and np.all(other.high[known] <= self.high[known] + 1e-9))
+
+    def describe(self) -> str:
+        if np.array_equal(self.low, self.high, equal_nan=True):
+            return f"fixed at {_fmt(self.low)}"
+        if np.all(self.low == self.low[0]) and np.all(self.high == self.high[0]):
+            each = f" in each of its {self.low.size} values" if self.low.size > 1 else ""
+            return f"[{_fmt(self.low[:1])}, {_fmt(self.high[:1])}]{each}"
+        return f"{_fmt(self.low)} to {_fmt(self.high)}"
+
+
+Space = dict[str, Range]
+
+
+def _fmt(array: np.ndarray) -> str:
+    values = [f"{v:.4g}" for v in np.asarray(array, dtype=float).reshape(-1)]
+    return values[0] if len(values) == 1 else "[" + ", ".join(values) + "]"
+
+
+def _broadcast(name: str, value: Any) -> np.ndarray:
+    dim = VARIABLES[name]
+    array = np.array([np.nan if v is None else v for v in np.atleast_1d(np.asarray(value, dtype=object))], dtype=float)
+    if array.size == dim:
+        return array
+    if array.size and dim % array.size == 0:
+        return np.tile(array, dim // array.size)
+    raise ValueError(f"{name}: {array.size} values given, expected {dim} (or a divisor of it)")
+
+
+def _parse_range(name: str, entry: Any) -> Range:
+    if name not in VARIABLES:
+        raise ValueError(f"unknown intervention variable {name!r}; allowed: {sorted(VARIABLES)}")
+    if isinstance(entry, Mapping):
+        low, high = _broadcast(name, entry["low"]), _broadcast(name, entry["high"])
+        return _checked(name, Range(low, high, bool(entry.get("isotropic", False))))
+    if isinstance(entry, (list, tuple)) and len(entry) == 2 and VARIABLES[name] != 2:
+        return _checked(name, Range(_broadcast(name, entry[0]), _broadcast(name, entry[1])))
+    if isinstance(entry, (list, tuple)) and len(entry) == 2 and all(isinstance(e, (list, tuple)) for e in entry):
+        return _checked(name, Range(_broadcast(name, entry[0]), _broadcast(name, entry[1])))
+    value = _broadcast(name, entry)
+    return Range(value, value.copy())
+
+
+def _checked(name: str, rng: Range) -> Range:
+    if np.any(rng.low > rng.high):
+        raise ValueError(f"{name}: low {_fmt(rng.low)} exceeds high {_fmt(rng.high)}")
+    return rng
+
+
+@cache
+def _spaces_file() -> dict[str, Any]:
+    with open(asset("spaces.yaml")) as f:
+        return yaml.safe_load(f)
+
+
+def _resolve(section: str, name: str, seen: tuple[str, ...] = ()) -> Space:
+    entries = _spaces_file()[section]
+    if name not in entries:
+        raise ValueError(f"unknown {section[:-1]} {name!r}; allowed: {sorted(entries)}")
+    if name in seen:
+        raise ValueError(f"{section[:-1]} {name!r} is its own base")
+    entry = dict(entries[name])
+    space = dict(_resolve(section, entry.pop("base"), seen + (name,))) if "base" in entry else {}
+    space.update({var: _parse_range(var, value) for var, value in entry.items()})
+    return space
+
+
+def union(a: Space, b: Space) -> Space:
+    """Per-dimension union of two spaces (CausalWorld's A_B)."""
+    return {
+        name: Range(np.fmin(a[name].low, b[name].low), np.fmax(a[name].high, b[name].high))
+        for name in a.keys() & b.keys()
+    }
+
+
+def space(name: str) -> Space:
+    """An intervention space by name: "A", "B", "A_B" or "paper"."""
+    if name == "A_B":
+        return union(_resolve("spaces", "A"), _resolve("spaces", "B"))
+    return _resolve("spaces", name)
+
+
+def distribution(name: str) -> Space:
+    """A sampling distribution by name (see assets/spaces.yaml), e.g. "size_advanced"."""
+    return _resolve("distributions", name)
+
+
+def space_names() -> list[str]:
+    return sorted([*_spaces_file()["spaces"], "A_B"])
+
+
+def distribution_names() -> list[str]:
+    return sorted(_spaces_file()["distributions"])
+
+
+def as_space(value: str | Mapping[str, Any], kind: str = "space") -> Space:
+    """A space or distribution from a name or an inline mapping of variable -> bounds (as in the YAML)."""
+    if isinstance(value, str):
+        return space(value) if kind == "space" else distribution(value)
+    return {name: entry if isinstance(entry, Range) else _parse_range(name, entry) for name, entry in value.items()}
+
+
+def sample(dist: Space, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """One draw from a distribution, uniform per dimension (fixed entries come back as they are)."""
+    values = {}
+    for name, r in dist.items():
+        known = ~np.isnan(r.low)
+        draw = np.full_like(r.low, np.nan)
+        if r.isotropic:
+            draw[known] = rng.uniform(r.low[known][0], r.high[known][0])
+        else:
+            draw[known] = rng.uniform(r.low[known], r.high[known])
+        values[name] = draw
+    return values
+
+
+def validate(values: Mapping[str, Any], allowed: Space, tie_goal_size: bool = True) -> dict[str, np.ndarray]:
+    """Check names, shapes and ranges; return the values as float arrays. Raises ValueError naming the problem.
+
+    With `tie_goal_size` the goal's size follows the block's and cannot be set on its own.
+    """
+    checked = {}
+    for name, raw in values.items():
+        if name not in VARIABLES:
+            raise ValueError(f"unknown intervention variable {name!r}; allowed: {sorted(VARIABLES)}")
+        if name not in allowed:
+            raise ValueError(f"{name} cannot be intervened on in this space; allowed: {sorted(allowed)}")
+        try:
+            value = np.array(raw, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}: value {raw!r} is not numeric") from None
+        if value.size != VARIABLES[name]:
+            raise ValueError(f"{name}: expected {VARIABLES[name]} values, got {value.size} ({raw!r})")
+        nan_allowed = np.isnan(allowed[name].low)
+        if np.any(np.isnan(value) & ~nan_allowed) or np.any(np.isinf(value)):
+            raise ValueError(f"{name}: value {_fmt(value)} is not finite")
+        if not allowed[name].contains(value):
+            raise ValueError(f"{name}: value {_fmt(value)} is outside the allowed range {allowed[name].describe()}")
+        checked[name] = value
+    if tie_goal_size and "goal_size" in checked and not np.array_equal(checked["goal_size"], checked.get("block_size")):
+        raise ValueError(
+            "goal_size is tied to block_size (tie_goal_size=True): intervene on block_size, "
+            "or create the env with tie_goal_size=False"
+        )
+    return checked
+
+
+def check_within(dist: Space, allowed: Space, label: str) -> None:
+    """Fail early when a distribution reaches outside the space the env validates against."""
+    for name, r in dist.items():
+        if name not in allowed:
+            raise ValueError(f"{label}: {name} cannot be intervened on in this space; allowed: {sorted(allowed)}")
+        if not allowed[name].covers(r):
+            raise ValueError(f"{label}: {name} range {r.describe()} is outside the allowed range {allowed[name].describe()}")
+
+
+def yaw_of(quat_wxyz: np.ndarray) -> float:
+    w, x, y, z = quat_wxyz
+    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def cylindrical(r: float, theta: float) -> np.ndarray:
+    return np.array([r * np.cos(theta), r * np.sin(theta)])
+
+
+def apply(sim: TriFingerSim, values: Mapping[str, np.ndarray], tie_goal_size: bool = True) -> None:
+    """Write validated values into the simulation; variables left out keep their current values.
+
+    A block whose size changes is put back on the floor; a tied goal follows the block's size.
+    """
+    if "block_size" in values or "block_mass" in values:
+        sim.set_block(values.get("block_size", sim.block_size), float(values.get("block_mass", [sim.block_mass])[0]))
+    goal_size = values.get("goal_size", values.get("block_size") if tie_goal_size else None)
+    if goal_size is not None:
+        sim.set_goal_size(goal_size)
+    if "block_friction" in values or "floor_friction" in values:
+        sim.set_friction(
+            float(values.get("block_friction", [sim.block_friction])[0]),
+            float(values.get("floor_friction", [sim.floor_friction])[0]),
+        )
+    if "joint_positions" in values:
+        sim.set_joint_positions(values["joint_positions"])
+    if {"block_position", "block_yaw", "block_size"} & values.keys():
+        xy = cylindrical(*values["block_position"]) if "block_position" in values else sim.block_position[:2]
+        yaw = float(values["block_yaw"][0]) if "block_yaw" in values else yaw_of(sim.block_quat_wxyz)
+        sim.set_block_pose(np.array([*xy, FLOOR_HEIGHT + sim.block_size[2] / 2]), yaw_quat(yaw))
+    if {"goal_position", "goal_yaw"} & values.keys() or goal_size is not None:
+        position = sim.goal_position.copy()
+        if "goal_position" in values:
+            r, theta, z = values["goal_position"]
+            position = np.array([*cylindrical(r, theta), FLOOR_HEIGHT + z])
+        if "goal_position" not in values or np.isnan(values["goal_position"][2]):
+            position[2] = FLOOR_HEIGHT + sim.goal_size[2] / 2
+        yaw = float(values["goal_yaw"][0]) if "goal_yaw" in values else yaw_of(sim.goal_quat_wxyz)
+        sim.set_goal_pose(position, yaw_quat(yaw))
+    sim.forward()
+
+
+def infeasibility(sim: TriFingerSim, goal_aabb: tuple[list[float], list[float]]) -> str | None:
+    """Why the current configuration is invalid (CausalWorld's checks), or None if it is valid."""
+    block_depth, robot_depth = sim.max_penetration()
+    if block_depth > MAX_BLOCK_PENETRATION:
+        return f"the block penetrates {block_depth * 100:.2f} cm (at most {MAX_BLOCK_PENETRATION * 100:.2f} cm)"
+    if robot_depth > MAX_ROBOT_PENETRATION:
+        return f"the robot penetrates {robot_depth * 100:.2f} cm (at most {MAX_ROBOT_PENETRATION * 100:.2f} cm)"
+    floor = np.array([0.0, 0.0, FLOOR_HEIGHT])
+    low, high = np.array(goal_aabb[0]) - floor, np.array(goal_aabb[1]) - floor
+    inside = np.prod(np.clip(np.minimum(high, ARENA_HIGH) - np.maximum(low, ARENA_LOW), 0.0, None))
+    fraction = inside / np.prod(high - low)
+    if fraction < MIN_GOAL_FRACTION_IN_ARENA:
+        return f"only {fraction:.0%} of the goal lies inside the arena (at least {MIN_GOAL_FRACTION_IN_ARENA:.0%})"
+    return None
