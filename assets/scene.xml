@@ -44,30 +44,30 @@
     <camera name="overhead" pos="0 0 0.9" xyaxes="1 0 0 0 1 0"/>
     <camera name="perspective" pos="0.5 -0.5 0.5" xyaxes="0.7071 0.7071 0 -0.35 0.35 0.87"/>
     <geom name="floor" class="stage" type="plane" pos="0 0 0.011" size="0.4 0.4 0.01" material="table"/>
-      <geom name="wall_00" class="wall" pos="0.24700 0.00000 0.136" zaxis="1.00000 0.00000 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_01" class="wall" pos="0.23858 0.06393 0.136" zaxis="0.96593 0.25882 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_02" class="wall" pos="0.21391 0.12350 0.136" zaxis="0.86603 0.50000 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_03" class="wall" pos="0.17466 0.17466 0.136" zaxis="0.70711 0.70711 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_04" class="wall" pos="0.12350 0.21391 0.136" zaxis="0.50000 0.86603 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_05" class="wall" pos="0.06393 0.23858 0.136" zaxis="0.25882 0.96593 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_06" class="wall" pos="0.00000 0.24700 0.136" zaxis="0.00000 1.00000 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_07" class="wall" pos="-0.06393 0.23858 0.136" zaxis="-0.25882 0.96593 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_08" class="wall" pos="-0.12350 0.21391 0.136" zaxis="-0.50000 0.86603 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_09" class="wall" pos="-0.17466 0.17466 0.136" zaxis="-0.70711 0.70711 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_10" class="wall" pos="-0.21391 0.12350 0.136" zaxis="-0.86603 0.50000 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_11" class="wall" pos="-0.23858 0.06393 0.136" zaxis="-0.96593 0.25882 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_12" class="wall" pos="-0.24700 0.00000 0.136" zaxis="-1.00000 0.00000 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_13" class="wall" pos="-0.23858 -0.06393 0.136" zaxis="-0.96593 -0.25882 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_14" class="wall" pos="-0.21391 -0.12350 0.136" zaxis="-0.86603 -0.50000 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_15" class="wall" pos="-0.17466 -0.17466 0.136" zaxis="-0.70711 -0.70711 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_16" class="wall" pos="-0.12350 -0.21391 0.136" zaxis="-0.50000 -0.86603 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_17" class="wall" pos="-0.06393 -0.23858 0.136" zaxis="-0.25882 -0.96593 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_18" class="wall" pos="-0.00000 -0.24700 0.136" zaxis="-0.00000 -1.00000 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_19" class="wall" pos="0.06393 -0.23858 0.136" zaxis="0.25882 -0.96593 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_20" class="wall" pos="0.12350 -0.21391 0.136" zaxis="0.50000 -0.86603 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_21" class="wall" pos="0.17466 -0.17466 0.136" zaxis="0.70711 -0.70711 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_22" class="wall" pos="0.21391 -0.12350 0.136" zaxis="0.86603 -0.50000 0" size="0.125 0.0332 0.005"/>
-      <geom name="wall_23" class="wall" pos="0.23858 -0.06393 0.136" zaxis="0.96593 -0.25882 0" size="0.125 0.0332 0.005"/>
+    <geom name="wall_00" class="wall" pos="0.24700 0.00000 0.136" euler="0 0 0.00000" size="0.005 0.0332 0.125"/>
+    <geom name="wall_01" class="wall" pos="0.23858 0.06393 0.136" euler="0 0 0.26180" size="0.005 0.0332 0.125"/>
+    <geom name="wall_02" class="wall" pos="0.21391 0.12350 0.136" euler="0 0 0.52360" size="0.005 0.0332 0.125"/>
+    <geom name="wall_03" class="wall" pos="0.17466 0.17466 0.136" euler="0 0 0.78540" size="0.005 0.0332 0.125"/>
+    <geom name="wall_04" class="wall" pos="0.12350 0.21391 0.136" euler="0 0 1.04720" size="0.005 0.0332 0.125"/>
+    <geom name="wall_05" class="wall" pos="0.06393 0.23858 0.136" euler="0 0 1.30900" size="0.005 0.0332 0.125"/>
+    <geom name="wall_06" class="wall" pos="0.00000 0.24700 0.136" euler="0 0 1.57080" size="0.005 0.0332 0.125"/>
+    <geom name="wall_07" class="wall" pos="-0.06393 0.23858 0.136" euler="0 0 1.83260" size="0.005 0.0332 0.125"/>
+    <geom name="wall_08" class="wall" pos="-0.12350 0.21391 0.136" euler="0 0 2.09440" size="0.005 0.0332 0.125"/>
+    <geom name="wall_09" class="wall" pos="-0.17466 0.17466 0.136" euler="0 0 2.35619" size="0.005 0.0332 0.125"/>
+    <geom name="wall_10" class="wall" pos="-0.21391 0.12350 0.136" euler="0 0 2.61799" size="0.005 0.0332 0.125"/>
+    <geom name="wall_11" class="wall" pos="-0.23858 0.06393 0.136" euler="0 0 2.87979" size="0.005 0.0332 0.125"/>
+    <geom name="wall_12" class="wall" pos="-0.24700 0.00000 0.136" euler="0 0 3.14159" size="0.005 0.0332 0.125"/>
+    <geom name="wall_13" class="wall" pos="-0.23858 -0.06393 0.136" euler="0 0 3.40339" size="0.005 0.0332 0.125"/>
+    <geom name="wall_14" class="wall" pos="-0.21391 -0.12350 0.136" euler="0 0 3.66519" size="0.005 0.0332 0.125"/>
+    <geom name="wall_15" class="wall" pos="-0.17466 -0.17466 0.136" euler="0 0 3.92699" size="0.005 0.0332 0.125"/>
+    <geom name="wall_16" class="wall" pos="-0.12350 -0.21391 0.136" euler="0 0 4.18879" size="0.005 0.0332 0.125"/>
+    <geom name="wall_17" class="wall" pos="-0.06393 -0.23858 0.136" euler="0 0 4.45059" size="0.005 0.0332 0.125"/>
+    <geom name="wall_18" class="wall" pos="-0.00000 -0.24700 0.136" euler="0 0 4.71239" size="0.005 0.0332 0.125"/>
+    <geom name="wall_19" class="wall" pos="0.06393 -0.23858 0.136" euler="0 0 4.97419" size="0.005 0.0332 0.125"/>
+    <geom name="wall_20" class="wall" pos="0.12350 -0.21391 0.136" euler="0 0 5.23599" size="0.005 0.0332 0.125"/>
+    <geom name="wall_21" class="wall" pos="0.17466 -0.17466 0.136" euler="0 0 5.49779" size="0.005 0.0332 0.125"/>
+    <geom name="wall_22" class="wall" pos="0.21391 -0.12350 0.136" euler="0 0 5.75959" size="0.005 0.0332 0.125"/>
+    <geom name="wall_23" class="wall" pos="0.23858 -0.06393 0.136" euler="0 0 6.02139" size="0.005 0.0332 0.125"/>
 
     <body name="block" pos="0 -0.08 0.0435">
       <freejoint name="block_joint"/>

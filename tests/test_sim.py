@@ -158,3 +158,13 @@ def test_friction_pairs_follow_pybullet_products():
 def test_invalid_skip_frame():
     with pytest.raises(ValueError, match="skip_frame"):
         TriFingerSim(skip_frame=0)
+
+
+def test_wall_keeps_the_block_in_the_arena():
+    sim = TriFingerSim()
+    sim.set_block_pose(np.array([0.18, 0.0, FLOOR_HEIGHT + 0.0325]), np.array([1.0, 0, 0, 0]))
+    sim.data.qvel[sim._block_qvel] = 2.0  # thrown outward at 2 m/s
+    for _ in range(25):
+        sim.step(np.zeros(9))
+    assert np.hypot(*sim.block_position[:2]) < 0.242 - 0.0325 + 2e-3
+    assert sim.block_position[2] > FLOOR_HEIGHT
