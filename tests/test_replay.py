@@ -1,0 +1,79 @@
+"""The replay buffer: ring order, done masks for terminations and time-outs, seeded sampling, state."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from trifinger_mj.agent import ReplayBuffer
+
+
+def add_steps(buffer: ReplayBuffer, start: int, count: int, terminated=False, truncated=False) -> None:
+    """Transitions whose observation is filled with their step number, one at a time."""
+    for step in range(start, start + count):
+        buffer.add(np.full(3, step), np.full(2, -step), float(step), np.full(3, step + 1), terminated, truncated)
+
+
+def test_single_and_batched_adds_fill_the_ring_in_order():
+    buffer = ReplayBuffer(5, 3, 2)
+    add_steps(buffer, 0, 2)
+    buffer.add(np.arange(2, 6)[:, None].repeat(3, 1), np.zeros((4, 2)), np.arange(2, 6), np.zeros((4, 3)),
+               np.zeros(4, bool), np.zeros(4, bool))
+    # Six transitions into five slots: step 5 overwrote step 0.
+    assert len(buffer) == 5 and buffer.pos == 1
+    assert buffer.obs[:, 0].tolist() == [5, 1, 2, 3, 4]
+    assert buffer.rewards.tolist() == [5, 1, 2, 3, 4]
+
+
+def test_truncation_bootstraps_by_default_and_not_with_timeout_as_terminal():
+    default, causalworld = ReplayBuffer(4, 3, 2), ReplayBuffer(4, 3, 2, timeout_as_terminal=True)
+    for buffer in (default, causalworld):
+        add_steps(buffer, 0, 1)
+        add_steps(buffer, 1, 1, terminated=True)
+        add_steps(buffer, 2, 1, truncated=True)
+    assert default.dones[:3].tolist() == [0.0, 1.0, 0.0]
+    assert causalworld.dones[:3].tolist() == [0.0, 1.0, 1.0]
+
+
+def test_sampling_is_seeded_and_draws_only_filled_slots():
+    a, b = ReplayBuffer(100, 3, 2, seed=7), ReplayBuffer(100, 3, 2, seed=7)
+    for buffer in (a, b):
+        add_steps(buffer, 0, 10)
+    batch_a, batch_b = a.sample(64), b.sample(64)
+    for x, y in zip(batch_a, batch_b):
+        assert torch.equal(x, y)
+    assert set(batch_a.obs[:, 0].tolist()) <= set(range(10))
+    # Each sampled row is one transition: next_obs follows obs, the action mirrors it.
+    assert torch.equal(batch_a.next_obs[:, 0], batch_a.obs[:, 0] + 1)
+    assert torch.equal(batch_a.actions[:, 0], -batch_a.obs[:, 0])
+    assert batch_a.rewards.shape == (64,) and batch_a.dones.shape == (64,)
+
+
+def test_memory_is_four_bytes_per_float():
+    buffer = ReplayBuffer(1000, 56, 9)
+    assert buffer.nbytes == 4 * 1000 * (2 * 56 + 9 + 2)  # 1e6 transitions: 492 MB
+
+
+def test_bad_shapes_are_named():
+    buffer = ReplayBuffer(10, 3, 2)
+    with pytest.raises(ValueError, match=r"obs has shape \[4\]; expected \[3\]"):
+        buffer.add(np.zeros(4), np.zeros(2), 0.0, np.zeros(3), False, False)
+    with pytest.raises(ValueError, match="got 2 observations but 1 actions"):
+        buffer.add(np.zeros((2, 3)), np.zeros((1, 2)), np.zeros(2), np.zeros((2, 3)), np.zeros(2), np.zeros(2))
+    with pytest.raises(ValueError, match="empty"):
+        buffer.sample(1)
+
+
+def test_state_dict_round_trip_through_a_weights_only_file(tmp_path):
+    buffer = ReplayBuffer(8, 3, 2, seed=3)
+    add_steps(buffer, 0, 11)
+    buffer.sample(4)  # move the generator on
+    torch.save(buffer.state_dict(), tmp_path / "replay.pt")
+    restored = ReplayBuffer(8, 3, 2)
+    restored.load_state_dict(torch.load(tmp_path / "replay.pt", weights_only=True))
+    assert (restored.pos, len(restored)) == (buffer.pos, len(buffer))
+    for x, y in zip(restored.sample(16), buffer.sample(16)):
+        assert torch.equal(x, y)
+    with pytest.raises(ValueError, match="capacity 8, this buffer 9"):
+        ReplayBuffer(9, 3, 2).load_state_dict(buffer.state_dict())

@@ -1,0 +1,145 @@
+"""A preallocated ring buffer of float32 tensors on the agent's device, sampled with its own generator."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+
+class Batch(NamedTuple):
+    obs: torch.Tensor  # [B, obs_dim]
+    actions: torch.Tensor  # [B, act_dim]
+    rewards: torch.Tensor  # [B]
+    next_obs: torch.Tensor  # [B, obs_dim]
+    dones: torch.Tensor  # [B], 1.0 where the target must not bootstrap
+
+
+class ReplayBuffer:
+    """Transitions (s, a, r, s', done) in preallocated arrays; the oldest are overwritten when full.
+
+    ``done`` is what the TD target masks. By default it is ``terminated`` only, so an episode cut by a
+    time limit still bootstraps from s' (the state is not terminal, the clock just ran out). With
+    ``timeout_as_terminal=True`` truncation masks too, which is what CausalWorld's baseline did.
+    Memory: 4 * capacity * (2 * obs_dim + act_dim + 2) bytes; ``nbytes`` reports it.
+    """
+
+    def __init__(
+        self,
+        capacity: int,
+        obs_dim: int,
+        act_dim: int,
+        device: torch.device | str = "cpu",
+        timeout_as_terminal: bool = False,
+        seed: int | None = None,
+    ) -> None:
+        if capacity <= 0:
+            raise ValueError(f"ReplayBuffer capacity={capacity!r} is invalid: it must be a positive integer")
+        self.capacity = capacity
+        self.device = torch.device(device)
+        self.timeout_as_terminal = timeout_as_terminal
+        self.obs = torch.zeros(capacity, obs_dim, dtype=torch.float32, device=self.device)
+        self.actions = torch.zeros(capacity, act_dim, dtype=torch.float32, device=self.device)
+        self.rewards = torch.zeros(capacity, dtype=torch.float32, device=self.device)
+        self.next_obs = torch.zeros(capacity, obs_dim, dtype=torch.float32, device=self.device)
+        self.dones = torch.zeros(capacity, dtype=torch.float32, device=self.device)
+        self.generator = torch.Generator(device=self.device)
+        if seed is not None:
+            self.generator.manual_seed(seed)
+        self.pos = 0  # next slot to write
+        self.size = 0  # filled slots
+
+    def __len__(self) -> int:
+        return self.size
+
+    @property
+    def nbytes(self) -> int:
+        return sum(t.nbytes for t in self._arrays().values())
+
+    def add(
+        self,
+        obs: np.ndarray | torch.Tensor,
+        action: np.ndarray | torch.Tensor,
+        reward: float | np.ndarray | torch.Tensor,
+        next_obs: np.ndarray | torch.Tensor,
+        terminated: bool | np.ndarray | torch.Tensor,
+        truncated: bool | np.ndarray | torch.Tensor,
+    ) -> None:
+        """Store one transition, or a batch of them with a leading axis (e.g. from a vector env).
+
+        ``next_obs`` must be the observation the step really reached, also when the episode ended
+        (not the first observation of the next episode, which some vector-env autoreset modes return).
+        """
+        done = self._as_rows("terminated", terminated)
+        if self.timeout_as_terminal:
+            done = torch.maximum(done, self._as_rows("truncated", truncated))
+        columns = {
+            "obs": self._as_rows("obs", obs),
+            "actions": self._as_rows("actions", action),
+            "rewards": self._as_rows("rewards", reward),
+            "next_obs": self._as_rows("next_obs", next_obs),
+            "dones": done,
+        }
+        n = columns["obs"].shape[0]
+        if n > self.capacity:
+            raise ValueError(f"cannot add {n} transitions at once to a buffer of capacity {self.capacity}")
+        for name, values in columns.items():
+            if values.shape[0] != n:
+                raise ValueError(f"ReplayBuffer.add got {n} observations but {values.shape[0]} {name}")
+        # At most two slices: up to the end of the ring, then from its start.
+        first = min(n, self.capacity - self.pos)
+        for name, values in columns.items():
+            array = getattr(self, name)
+            array[self.pos : self.pos + first] = values[:first]
+            array[: n - first] = values[first:]
+        self.pos = (self.pos + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch_size: int) -> Batch:
+        """Uniform with replacement; the indices are drawn on the buffer's device (no host sync)."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty ReplayBuffer")
+        idx = torch.randint(self.size, (batch_size,), device=self.device, generator=self.generator)
+        return Batch(*(array.index_select(0, idx) for array in self._arrays().values()))
+
+    def state_dict(self) -> dict:
+        """The filled part of the buffer, its write position and its sampler, as plain tensors and ints."""
+        return {
+            **{name: array[: self.size].cpu() for name, array in self._arrays().items()},
+            "capacity": self.capacity,
+            "pos": self.pos,
+            "size": self.size,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["capacity"] != self.capacity:
+            raise ValueError(f"replay state has capacity {state['capacity']}, this buffer {self.capacity}")
+        for name, array in self._arrays().items():
+            if state[name].shape[1:] != array.shape[1:]:
+                raise ValueError(
+                    f"replay state {name!r} has rows of shape {tuple(state[name].shape[1:])}, "
+                    f"this buffer {tuple(array.shape[1:])}"
+                )
+        for name, array in self._arrays().items():
+            array[: state["size"]] = state[name].to(self.device)
+        self.pos, self.size = state["pos"], state["size"]
+        self.generator.set_state(state["generator"])
+
+    def _arrays(self) -> dict[str, torch.Tensor]:
+        return {name: getattr(self, name) for name in Batch._fields}
+
+    def _as_rows(self, name: str, values: object) -> torch.Tensor:
+        """One transition or a leading batch axis, as float32 rows shaped like the array ``name``."""
+        row_shape = getattr(self, "dones" if name in ("terminated", "truncated") else name).shape[1:]
+        tensor = torch.as_tensor(values, dtype=torch.float32, device=self.device)
+        if tensor.shape == row_shape:
+            return tensor.unsqueeze(0)
+        if tensor.ndim != len(row_shape) + 1 or tensor.shape[1:] != row_shape:
+            batched = "".join(f", {d}" for d in row_shape)
+            raise ValueError(
+                f"ReplayBuffer.add: {name} has shape {list(tensor.shape)}; "
+                f"expected {list(row_shape)} for one transition or [n{batched}] for n of them"
+            )
+        return tensor

@@ -1,0 +1,243 @@
+"""Soft Actor-Critic (Haarnoja et al. 2018, with the learned temperature of the 2019 version).
+
+Read top to bottom: the losses are small functions, and ``SAC.update`` strings them together in the
+order of one gradient step (critic, actor, temperature, target). Nothing in ``update`` copies a value
+to the host: the losses are summed into a device tensor that ``metrics()`` reads once when asked.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from trifinger_mj.agent.config import SACConfig
+from trifinger_mj.agent.networks import Actor, TwinQ
+from trifinger_mj.agent.replay import Batch
+
+METRIC_NAMES = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "q_mean", "entropy")
+# Eager updates before a CUDA graph is captured: Adam creates its state and cuBLAS its workspaces lazily.
+GRAPH_WARMUP_UPDATES = 3
+
+
+# --- the losses ------------------------------------------------------------------------------------
+
+
+def td_target(
+    rewards: torch.Tensor,
+    dones: torch.Tensor,
+    next_q: torch.Tensor,
+    next_log_prob: torch.Tensor,
+    alpha: torch.Tensor,
+    gamma: float,
+) -> torch.Tensor:
+    """r + gamma (1 - done) (min_i Q'_i(s', a') - alpha log pi(a'|s')): the clipped double-Q soft target.
+
+    ``next_q`` is [2, B] from the target critic; everything else is [B] (alpha a scalar).
+    """
+    soft_value = next_q.amin(0) - alpha * next_log_prob
+    return rewards + gamma * (1.0 - dones) * soft_value
+
+
+def critic_loss(q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Half the sum over both Q networks of their mean squared TD error (SB3's scaling)."""
+    return 0.5 * (q - target).square().mean(1).sum()
+
+
+def actor_loss(log_prob: torch.Tensor, q_pi: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+    """E[alpha log pi(a|s) - min_i Q_i(s, a)], a ~ pi(.|s) reparameterised; ``q_pi`` is [2, B]."""
+    return (alpha * log_prob - q_pi.amin(0)).mean()
+
+
+def temperature_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: float) -> torch.Tensor:
+    """-log(alpha) (log pi + target entropy): alpha rises while the entropy is below target."""
+    return -(log_alpha * (log_prob.detach() + target_entropy)).mean()
+
+
+def polyak_update(target: list[torch.Tensor], online: list[torch.Tensor], tau: float) -> None:
+    """target <- target + tau (online - target), all tensors in one fused call."""
+    with torch.no_grad():
+        torch._foreach_lerp_(target, online, tau)
+
+
+def clear_grads(params: list[torch.Tensor]) -> None:
+    """Optimizer.zero_grad(set_to_none=True) without its profiler hooks, which cost ~1 % of an update."""
+    for p in params:
+        p.grad = None
+
+
+# --- the agent -------------------------------------------------------------------------------------
+
+
+def resolve_device(name: str) -> torch.device:
+    """'auto' is CUDA when this torch build sees a GPU, else the CPU; asking for absent CUDA is an error."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(
+            f"device={name!r} was requested but torch.cuda.is_available() is False "
+            f"(torch {torch.__version__}); use device='cpu' or 'auto'"
+        )
+    return torch.device(name)
+
+
+class SAC:
+    """Actor, twin critic, its Polyak target and the temperature, with one Adam optimizer each."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        config: SACConfig | None = None,
+        action_low: np.ndarray | None = None,
+        action_high: np.ndarray | None = None,
+    ) -> None:
+        """Actions live in the box [action_low, action_high], [-1, 1] when not given."""
+        self.config = config = config if config is not None else SACConfig()
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.device = resolve_device(config.device)
+        if config.cuda_graph and self.device.type != "cuda":
+            raise ValueError(
+                f"SACConfig.cuda_graph=True needs a CUDA device, but device={config.device!r} resolved to "
+                f"{self.device}; set cuda_graph=False on this machine"
+            )
+        low = torch.as_tensor(-np.ones(act_dim) if action_low is None else action_low, dtype=torch.float32)
+        high = torch.as_tensor(np.ones(act_dim) if action_high is None else action_high, dtype=torch.float32)
+        if low.shape != (act_dim,) or high.shape != (act_dim,) or not bool((high > low).all()):
+            raise ValueError(
+                f"action bounds must be two [{act_dim}] arrays with high > low everywhere; "
+                f"got low={low.tolist()}, high={high.tolist()}"
+            )
+
+        self.actor = Actor(obs_dim, act_dim, config.hidden_sizes, low, high).to(self.device)
+        self.critic = TwinQ(obs_dim, act_dim, config.hidden_sizes).to(self.device)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        # Loads copy into these tensors in place, so the lists stay valid for the agent's lifetime.
+        self._actor_params = list(self.actor.parameters())
+        self._critic_params = list(self.critic.parameters())
+        self._target_params = list(self.critic_target.parameters())
+        self.log_alpha = torch.nn.Parameter(torch.tensor(math.log(config.alpha), device=self.device))
+        self.target_entropy = -float(act_dim) if config.target_entropy is None else config.target_entropy
+
+        # fused: one kernel per optimizer step; capturable keeps Adam's step count on the GPU for graphs.
+        adam = dict(lr=config.lr, fused=True, capturable=config.cuda_graph)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), **adam)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), **adam)
+        # Present even with a fixed temperature (then never stepped), so every agent has the same parts.
+        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], **adam)
+
+        self.num_updates = 0
+        self._metric_sums = torch.zeros(len(METRIC_NAMES), device=self.device)
+        self._metric_count = 0
+        self._graph: torch.cuda.CUDAGraph | None = None
+        self._graph_batch: Batch | None = None
+        self._warmup_stream: torch.cuda.Stream | None = None
+        self._eager_updates_since_reset = 0
+
+    @classmethod
+    def for_spaces(cls, observation_space: gym.Space, action_space: gym.Space, config: SACConfig | None = None) -> SAC:
+        """An agent for a Gymnasium env with flat Box observations and a bounded Box action space."""
+        for name, space in (("observation", observation_space), ("action", action_space)):
+            if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+                raise ValueError(f"SAC needs a 1-D Box {name} space; got {space}")
+        if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
+            raise ValueError(f"SAC needs a bounded action space; got {action_space}")
+        return cls(observation_space.shape[0], action_space.shape[0], config, action_space.low, action_space.high)
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.detach().exp()
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Actions for one observation [obs_dim] or a batch [n, obs_dim], as float32 numpy."""
+        with torch.no_grad():
+            obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+            single = obs_t.ndim == 1
+            if single:
+                obs_t = obs_t.unsqueeze(0)
+            action = self.actor.deterministic(obs_t) if deterministic else self.actor.sample(obs_t)[0]
+            action = action.cpu().numpy()
+        return action[0] if single else action
+
+    def update(self, batch: Batch) -> None:
+        """One gradient step on every network; with ``cuda_graph`` a replay of the captured step."""
+        if self.config.cuda_graph:
+            self._update_graphed(batch)
+        else:
+            self._update(batch)
+        self.num_updates += 1
+        self._metric_count += 1
+
+    def _update(self, batch: Batch) -> None:
+        cfg = self.config
+        alpha = self.alpha
+
+        # Critic: regress both Q networks on the soft target from the Polyak-averaged critic.
+        with torch.no_grad():
+            next_action, next_log_prob = self.actor.sample(batch.next_obs)
+            next_q = self.critic_target(batch.next_obs, next_action)
+            target = td_target(batch.rewards, batch.dones, next_q, next_log_prob, alpha, cfg.gamma)
+        q = self.critic(batch.obs, batch.actions)
+        loss_q = critic_loss(q, target)
+        clear_grads(self._critic_params)
+        loss_q.backward()
+        self.critic_optimizer.step()
+
+        # Actor, through the just-updated critic, whose weights need no gradient here; and the temperature,
+        # toward the target entropy from the same actions. The two losses share no parameters (alpha is
+        # detached in one, log pi in the other), so one backward pass serves both.
+        action, log_prob = self.actor.sample(batch.obs)
+        q_pi = self.critic(batch.obs, action, detach_params=True)
+        loss_pi = actor_loss(log_prob, q_pi, alpha)
+        loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
+        clear_grads(self._actor_params + [self.log_alpha])
+        (loss_pi + loss_alpha if cfg.learn_alpha else loss_pi).backward()
+        self.actor_optimizer.step()
+        if cfg.learn_alpha:
+            self.alpha_optimizer.step()
+
+        polyak_update(self._target_params, self._critic_params, cfg.tau)
+
+        with torch.no_grad():
+            self._metric_sums += torch.stack([loss_q, loss_pi, loss_alpha, alpha, q.mean(), -log_prob.mean()])
+
+    def _update_graphed(self, batch: Batch) -> None:
+        """Eager warm-up on a side stream, then capture one update on static tensors and replay it."""
+        if self._graph is not None:
+            for static, fresh in zip(self._graph_batch, batch):
+                static.copy_(fresh)
+            self._graph.replay()
+            return
+        if self._eager_updates_since_reset < GRAPH_WARMUP_UPDATES:
+            if self._warmup_stream is None:
+                self._warmup_stream = torch.cuda.Stream(self.device)
+            self._warmup_stream.wait_stream(torch.cuda.current_stream(self.device))
+            with torch.cuda.stream(self._warmup_stream):
+                self._update(batch)
+            torch.cuda.current_stream(self.device).wait_stream(self._warmup_stream)
+            self._eager_updates_since_reset += 1
+            return
+        self._graph_batch = Batch(*(t.clone() for t in batch))
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            self._update(self._graph_batch)
+        self._graph = graph
+        graph.replay()  # capturing records the kernels without running them
+
+    def discard_graph(self) -> None:
+        """Forget a captured update, e.g. after optimizer states were replaced by a checkpoint load."""
+        self._graph = None
+        self._graph_batch = None
+        self._eager_updates_since_reset = 0
+
+    def metrics(self) -> dict[str, float]:
+        """Means over the updates since the last call (one host sync), plus the update count."""
+        if self._metric_count == 0:
+            return {"updates": float(self.num_updates)}
+        means = (self._metric_sums / self._metric_count).tolist()
+        self._metric_sums.zero_()
+        self._metric_count = 0
+        return {**dict(zip(METRIC_NAMES, means)), "updates": float(self.num_updates)}
