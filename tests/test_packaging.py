@@ -23,7 +23,9 @@ def wheel(tmp_path_factory) -> Path:
 def test_wheel_contains_data(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     for required in ("trifinger_mj/assets/scene.xml", "trifinger_mj/assets/trifinger_edu.xml",
-                     "trifinger_mj/assets/spaces.yaml"):
+                     "trifinger_mj/assets/spaces.yaml", "trifinger_mj/conf/config.yaml",
+                     "trifinger_mj/conf/task/size.yaml", "trifinger_mj/conf/hydra/launcher/local.yaml",
+                     "trifinger_mj/conf/experiment/paper/finetune.yaml", "trifinger_mj/agent/sac.py"):
         assert required in names, required
 
 
@@ -41,3 +43,8 @@ def test_installed_wheel_runs_outside_the_source_tree(wheel, tmp_path):
                             env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"})
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "ok"
+    # Hydra finds the packaged conf/ too.
+    result = subprocess.run([sys.executable, "-m", "trifinger_mj.train", "task=size", "--cfg", "job"], cwd=tmp_path,
+                            capture_output=True, text=True, env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"})
+    assert result.returncode == 0, result.stderr
+    assert "size_advanced" in result.stdout

@@ -70,8 +70,7 @@ class TriFingerEnv(gym.Env):
         self.task = make_task(task, reward)
         self.sim = TriFingerSim(skip_frame)
         self.space = iv.as_space(intervention_space, "space")
-        self.distribution = iv.as_space(distribution, "distribution") if distribution is not None else {}
-        iv.check_within(self.distribution, self.space, "distribution")
+        self.set_distribution(distribution)
         self.tie_goal_size = tie_goal_size
         self.dt = self.sim.control_dt
         self.episode_seconds = float(episode_seconds)
@@ -106,7 +105,10 @@ class TriFingerEnv(gym.Env):
         requested = iv.validate(options.get("interventions", {}), self.space, self.tie_goal_size)
         snapshot = self.sim.snapshot()
         for attempt in range(MAX_RESAMPLES):
-            values = {**self._defaults, **iv.sample(self.distribution, self.np_random), **requested}
+            drawn = iv.sample(self.distribution, self.np_random)
+            if self.tie_goal_size:
+                drawn.pop("goal_size", None)  # the goal follows the drawn block
+            values = {**self._defaults, **drawn, **requested}
             self.sim.reset()
             iv.apply(self.sim, values, self.tie_goal_size)
             self._goal_aabb = self._compute_goal_aabb()
@@ -152,6 +154,12 @@ class TriFingerEnv(gym.Env):
             raise iv.InfeasibleInterventionError(f"intervention {sorted(checked)} rejected: {problem}")
         self._goal_aabb = goal_aabb
         return checked
+
+    def set_distribution(self, distribution: str | Mapping[str, Any] | None) -> None:
+        """Draw the following resets from `distribution` (a curriculum stage); checked against the space."""
+        dist = iv.as_space(distribution, "distribution") if distribution is not None else {}
+        iv.check_within(dist, self.space, "distribution")
+        self.distribution = dist
 
     def observation(self) -> np.ndarray:
         """The current observation (for example right after do_intervention)."""

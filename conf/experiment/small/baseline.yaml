@@ -1,0 +1,5 @@
+# @package _global_
+defaults:
+  - /experiment/small/pretrain_fixed
+  - override /task: goal
+total_steps: 300000

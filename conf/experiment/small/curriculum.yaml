@@ -1,0 +1,6 @@
+# @package _global_
+defaults:
+  - /experiment/small/baseline
+  - override /curriculum: two_stage
+curriculum:
+  switch_at: [120000]

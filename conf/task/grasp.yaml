@@ -1,0 +1,8 @@
+# Pre-training for across-task transfer: close the fingers on the block from the push's start (Eqn 3).
+defaults:
+  - fixed
+  - _self_
+name: grasp
+env:
+  task: grasp
+  reward: null

@@ -1,0 +1,4 @@
+name: none
+mode: none
+source: null
+warmup_with_policy: true

@@ -1,0 +1,123 @@
+"""The Hydra entry point: every config option composes, bad configs fail early, runs and sweeps land where
+documented, and the joblib and submitit launchers work on this machine."""
+
+import itertools
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from trifinger_mj.paths import data_dir
+from trifinger_mj.training import config_from_dict
+
+CONF = data_dir("conf")
+TASKS = sorted(p.stem for p in (CONF / "task").glob("*.yaml"))
+CURRICULA = sorted(p.stem for p in (CONF / "curriculum").glob("*.yaml"))
+AGENTS = sorted(p.stem for p in (CONF / "agent").glob("*.yaml"))
+EXPERIMENTS = sorted(str(p.relative_to(CONF / "experiment").with_suffix("")) for p in (CONF / "experiment").rglob("*.yaml"))
+TINY = ["total_steps=200", "task.env.episode_seconds=1.0", "agent.hidden_sizes=[32,32]", "agent.batch_size=32",
+        "agent.learning_starts=50", "agent.buffer_size=1000", "agent.device=cpu", "eval.episodes=1", "eval.every=0",
+        "log_every=50", "checkpoint_every=100"]
+
+
+def composed(overrides):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("config", overrides=overrides, return_hydra_config=True)
+        # Resolve outside a Hydra run: the run-dir interpolations need hydra.runtime, not wanted here.
+        cfg = OmegaConf.to_container(cfg, resolve=False)
+    cfg.pop("hydra")
+    return config_from_dict(OmegaConf.to_container(OmegaConf.create(cfg), resolve=True))
+
+
+def test_option_lists_are_complete():
+    assert TASKS == ["fixed", "goal", "grasp", "mass", "size"]
+    assert CURRICULA == ["adaptive", "none", "three_stage", "two_stage"]
+    assert AGENTS == ["causalworld", "cpu_fast"]
+
+
+@pytest.mark.parametrize("task, curriculum, agent", list(itertools.product(TASKS, CURRICULA, AGENTS)))
+def test_every_combination_composes(task, curriculum, agent):
+    config = composed([f"task={task}", f"curriculum={curriculum}", f"agent={agent}"])
+    assert config.task.name == task and config.curriculum.name == curriculum
+    assert set(config.curriculum.stages) <= set(config.task.stages)
+
+
+@pytest.mark.parametrize("transfer", ["whole", "policy"])
+def test_transfer_modes_compose(transfer):
+    config = composed([f"transfer={transfer}", "transfer.source=runs/somewhere"])
+    assert config.transfer.mode == transfer and config.transfer.source == "runs/somewhere"
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_experiments_compose(experiment):
+    overrides = [f"+experiment={experiment}"]
+    if "finetune" in experiment or "across" in experiment:
+        overrides.append("transfer.source=runs/somewhere")
+    composed(overrides)
+
+
+def test_agent_yaml_matches_the_python_presets():
+    from trifinger_mj.agent import PRESETS
+
+    for name in AGENTS:
+        assert composed([f"agent={name}"]).agent == PRESETS[name], name
+
+
+def test_task_stages_follow_table1():
+    size = composed(["task=size"]).task
+    assert size.stages == {"preliminary": "paper_fixed", "intermediate": "size_intermediate", "advanced": "size_advanced"}
+    assert composed(["task=goal"]).task.ood == "goal_ood"
+    assert composed(["task=mass"]).task.env["observe_context"] == []  # mass is hidden
+    assert composed(["task=grasp"]).task.env["task"] == "grasp"
+
+
+def run_cli(args, cwd, check=True):
+    result = subprocess.run([sys.executable, "-m", "trifinger_mj.train", *args], cwd=cwd, capture_output=True,
+                            text=True, timeout=300)
+    if check:
+        assert result.returncode == 0, result.stderr[-3000:]
+    return result
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["curriculum=two_stage", "curriculum.switch_at=[5000]", "total_steps=1000"], "reaches past the budget"),
+    (["curriculum=three_stage", "curriculum.switch_at=[800,400]"], "strictly increasing"),
+    (["transfer=whole"], "needs transfer.source"),
+    (["agent.lr=-1"], "SACConfig.lr=-1"),
+])
+def test_bad_config_fails_before_training(tmp_path, overrides, message):
+    result = run_cli([*overrides, f"out_dir={tmp_path}"], tmp_path, check=False)
+    assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
+    assert not list(tmp_path.rglob("episodes.csv"))
+
+
+def test_run_lands_in_a_named_folder_and_rerun_is_a_no_op(tmp_path):
+    run_cli([*TINY, "task=goal", f"out_dir={tmp_path}"], tmp_path)
+    runs = [p.parent for p in tmp_path.rglob("summary.json")]
+    assert len(runs) == 1 and runs[0].name == "seed=0" and "task=goal" in runs[0].parent.name
+    assert (runs[0] / "checkpoints" / "final.pt").exists() and (runs[0] / ".hydra" / "config.yaml").exists()
+    again = run_cli([*TINY, "task=goal", f"out_dir={tmp_path}"], tmp_path)
+    assert "already finished" in again.stdout
+
+
+def test_policy_transfer_from_a_cli_run(tmp_path):
+    run_cli([*TINY, f"out_dir={tmp_path}/source"], tmp_path)
+    source = next(Path(tmp_path, "source").rglob("final.pt")).parents[1]
+    # Quoted: run folders hold '=' (seed=0), which Hydra's override grammar reads as syntax otherwise.
+    run_cli([*TINY, "task=size", "transfer=policy", f"transfer.source='{source}'", f"out_dir={tmp_path}/target"], tmp_path)
+    assert len(list(Path(tmp_path, "target").rglob("summary.json"))) == 1
+
+
+def test_joblib_multirun_two_jobs(tmp_path):
+    run_cli(["-m", "hydra/launcher=local", "hydra.launcher.n_jobs=2", "seed=0,1", *TINY, f"out_dir={tmp_path}"], tmp_path)
+    runs = sorted(p.parent for p in tmp_path.rglob("summary.json"))
+    assert [p.name for p in runs] == ["seed=0", "seed=1"]
+    assert runs[0].parent == runs[1].parent  # one folder per condition, a folder per seed
+
+
+def test_submitit_local_launcher(tmp_path):
+    run_cli(["-m", "hydra/launcher=slurm_local", "seed=3", *TINY, f"out_dir={tmp_path}"], tmp_path)
+    assert [p.parent.name for p in tmp_path.rglob("summary.json")] == ["seed=3"]

@@ -1,0 +1,212 @@
+"""The training loop on tiny budgets: logs, checkpoints, resume, transfer, curricula and the stop conditions."""
+
+import csv
+import json
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from trifinger_mj.agent import SAC, SACConfig
+from trifinger_mj.curriculum import STAGE_NAMES, CurriculumConfig
+from trifinger_mj.env import PhysicsError, TriFingerEnv
+from trifinger_mj.evaluation import EvalConfig
+from trifinger_mj.run_log import RunLog
+from trifinger_mj.training import EXIT_CODE_PREEMPTED, TaskConfig, TrainConfig, TrainingError, train
+from trifinger_mj.transfer import TransferConfig, apply_transfer
+
+TINY_AGENT = SACConfig(hidden_sizes=(32, 32), batch_size=32, learning_starts=50, buffer_size=10_000, device="cpu")
+
+
+def tiny_task(name="fixed", task="push", **env):
+    stages = {s: "paper_fixed" for s in STAGE_NAMES}
+    if name == "goal":
+        stages.update(intermediate="goal_intermediate", advanced="goal_advanced")
+    return TaskConfig(name, env={"task": task, "intervention_space": "paper", "episode_seconds": 1.0, **env},
+                      stages=stages, ood="paper_fixed")
+
+
+def tiny_config(task=None, **overrides) -> TrainConfig:
+    values = dict(task=task or tiny_task(), agent=TINY_AGENT, eval=EvalConfig(every=0, episodes=2), total_steps=300,
+                  checkpoint_every=100, log_every=50, quiet=True)
+    values.update(overrides)
+    return TrainConfig(**values)
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_train_writes_logs_and_checkpoints(tmp_path):
+    summary = train(tiny_config(), tmp_path)
+    assert summary["env_steps"] == 300 and summary["episodes"] == 12
+    assert summary["updates"] == 300 - 50 + 1  # one update per env step from learning_starts on
+    episodes = read_csv(tmp_path / "episodes.csv")
+    assert [int(r["env_step"]) for r in episodes] == list(range(25, 301, 25))
+    assert len(read_csv(tmp_path / "evaluations.csv")) == 1
+    assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
+    data = torch.load(tmp_path / "checkpoints" / "final.pt", weights_only=True)
+    assert data["parts"]["counters"]["env_steps"] == 300
+    assert json.loads((tmp_path / "summary.json").read_text())["final_eval"]["episodes"] == 2
+    # Rerunning a finished run does nothing and reports the same summary.
+    assert train(tiny_config(), tmp_path)["env_steps"] == 300
+
+
+def _interrupt_at(monkeypatch, step):
+    """Send this process SIGTERM when the progress line for `step` is printed."""
+    original = RunLog.progress
+
+    def progress(self, current, *args):
+        if current == step:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return original(self, current, *args)
+
+    monkeypatch.setattr(RunLog, "progress", progress)
+
+
+def test_sigterm_checkpoints_and_rerun_resumes_the_same_curve(tmp_path, monkeypatch):
+    config = tiny_config(save_replay=True, eval=EvalConfig(every=100, episodes=1))
+    train(config, tmp_path / "straight")
+
+    _interrupt_at(monkeypatch, 150)
+    with pytest.raises(SystemExit) as stopped:
+        train(config, tmp_path / "interrupted")
+    assert stopped.value.code == EXIT_CODE_PREEMPTED
+    assert (tmp_path / "interrupted" / "checkpoints" / "latest.pt").exists()
+    rows = read_csv(tmp_path / "interrupted" / "episodes.csv")
+    assert int(rows[-1]["env_step"]) == 150  # stopped at the end of the episode in progress
+    monkeypatch.undo()
+    train(config, tmp_path / "interrupted")
+
+    def curve(name, fields=("env_step", "episode", "stage", "return", "fractional_success")):
+        return [tuple(r[f] for f in fields) for r in read_csv(tmp_path / name / "episodes.csv")]
+
+    assert curve("interrupted") == curve("straight")  # no gap, no duplicate, same numbers
+    evals = [r["env_step"] for r in read_csv(tmp_path / "interrupted" / "evaluations.csv")]
+    assert evals == [r["env_step"] for r in read_csv(tmp_path / "straight" / "evaluations.csv")]
+
+
+def test_resume_without_replay_refills_before_updating(tmp_path, monkeypatch):
+    config = tiny_config()
+    _interrupt_at(monkeypatch, 200)
+    with pytest.raises(SystemExit):
+        train(config, tmp_path)
+    monkeypatch.undo()
+    summary = train(config, tmp_path)
+    assert summary["env_steps"] == 300
+    steps = [int(r["env_step"]) for r in read_csv(tmp_path / "episodes.csv")]
+    assert steps == sorted(set(steps)) and steps[-1] == 300
+
+
+def _agent_for(task: TaskConfig) -> SAC:
+    env = task.make_env("advanced")
+    return SAC.for_spaces(env.observation_space, env.action_space, TINY_AGENT)
+
+
+def test_whole_and_policy_transfer(tmp_path):
+    train(tiny_config(), tmp_path / "source")
+    source = SAC.for_spaces(TriFingerEnv(intervention_space="paper").observation_space,
+                            TriFingerEnv().action_space, TINY_AGENT)
+    from trifinger_mj.agent import load
+    load(tmp_path / "source" / "checkpoints" / "final.pt", source)
+
+    whole = _agent_for(tiny_task("goal"))
+    info = apply_transfer(whole, TransferConfig("whole", str(tmp_path / "source")))
+    assert info["parts"] == ["actor", "critic", "critic_target", "log_alpha"] and info["source_env_steps"] == 300
+    for a, b in zip(whole.actor.parameters(), source.actor.parameters()):
+        torch.testing.assert_close(a, b)
+    for a, b in zip(whole.critic.parameters(), source.critic.parameters()):
+        torch.testing.assert_close(a, b)
+    torch.testing.assert_close(whole.log_alpha, source.log_alpha)
+
+    torch.manual_seed(123)
+    policy = _agent_for(tiny_task("goal"))
+    fresh_critic = [p.detach().clone() for p in policy.critic.parameters()]
+    apply_transfer(policy, TransferConfig("policy", str(tmp_path / "source" / "checkpoints" / "final.pt")))
+    for a, b in zip(policy.actor.parameters(), source.actor.parameters()):
+        torch.testing.assert_close(a, b)
+    for a, b in zip(policy.critic.parameters(), fresh_critic):
+        torch.testing.assert_close(a, b)  # untouched
+    assert not torch.equal(policy.log_alpha, source.log_alpha) or source.log_alpha.item() == 0.0
+
+
+def test_transfer_run_fine_tunes_and_across_task_from_grasp(tmp_path):
+    train(tiny_config(task=tiny_task("grasp", task="grasp", reward=None)), tmp_path / "grasp")
+    summary = train(tiny_config(task=tiny_task("goal"), transfer=TransferConfig("whole", str(tmp_path / "grasp"))),
+                    tmp_path / "push")
+    assert summary["transfer"]["mode"] == "whole" and summary["env_steps"] == 300
+
+
+def test_transfer_that_does_not_fit_fails_before_training(tmp_path):
+    train(tiny_config(task=tiny_task(observe_context=["block_mass", "block_friction"])), tmp_path / "aware")
+    with pytest.raises(ValueError, match=r"checkpoint part 'actor' does not fit: .* shape \[32, 58\] in the file but \[32, 56\]"):
+        train(tiny_config(transfer=TransferConfig("policy", str(tmp_path / "aware"))), tmp_path / "target")
+    assert not (tmp_path / "target" / "episodes.csv").exists()
+    with pytest.raises(ValueError, match="does not exist"):
+        train(tiny_config(transfer=TransferConfig("whole", str(tmp_path / "nowhere"))), tmp_path / "t2")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="without checkpoints/final.pt"):
+        train(tiny_config(transfer=TransferConfig("whole", str(tmp_path / "empty"))), tmp_path / "t3")
+
+
+def test_two_stage_curriculum_switches_distribution(tmp_path):
+    config = tiny_config(task=tiny_task("goal"), curriculum=CurriculumConfig("two", ("preliminary", "advanced"), (100,)))
+    summary = train(config, tmp_path)
+    assert summary["stage_switches"] == [100]
+    stages = [int(r["stage"]) for r in read_csv(tmp_path / "episodes.csv")]
+    assert stages == [0] * 4 + [1] * 8
+
+
+def test_nan_loss_stops_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
+    original = SAC.metrics
+
+    def metrics(self):
+        values = original(self)
+        if self.num_updates > 160:
+            values["critic_loss"] = float("nan")
+        return values
+
+    monkeypatch.setattr(SAC, "metrics", metrics)
+    with pytest.raises(TrainingError, match=r"non-finite \['critic_loss'\] at env step 250"):
+        train(tiny_config(), tmp_path)
+    saved = torch.load(tmp_path / "checkpoints" / "latest.pt", weights_only=True)
+    assert saved["parts"]["counters"]["env_steps"] == 200
+    assert not (tmp_path / "checkpoints" / "final.pt").exists()
+
+
+def test_physics_blow_up_stops_the_run(tmp_path, monkeypatch):
+    original = TriFingerEnv.step
+
+    def step(self, action):
+        if self.sim.data.time > 0.5 and self.distribution:
+            raise PhysicsError("the block fell through the floor (z = -0.100 m)")
+        return original(self, action)
+
+    monkeypatch.setattr(TriFingerEnv, "step", step)
+    with pytest.raises(TrainingError, match=r"physics blow-up at env step \d+: the block fell through the floor"):
+        train(tiny_config(), tmp_path)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (dict(total_steps=0), "total_steps=0 must be positive"),
+    (dict(curriculum=CurriculumConfig("two", ("preliminary", "advanced"), (400,))), "reaches past the budget"),
+    (dict(checkpoint_every=0), "checkpoint_every=0 must be a positive integer"),
+])
+def test_bad_run_configs(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        tiny_config(**overrides)
+
+
+def test_bad_task_configs():
+    with pytest.raises(ValueError, match="unknown distribution 'size_giant'"):
+        TaskConfig("size", stages={"advanced": "size_giant"})
+    with pytest.raises(ValueError, match=r"unknown stages \['expert'\]"):
+        TaskConfig("size", stages={"expert": "paper_fixed"})
+    with pytest.raises(ValueError, match=r"curriculum three needs stages \['intermediate'\]"):
+        tiny_config(task=TaskConfig("x", env={}, stages={"preliminary": "paper_fixed", "advanced": "paper_fixed"}),
+                    curriculum=CurriculumConfig("three", ("preliminary", "intermediate", "advanced")))
+    with pytest.raises(ValueError, match="needs transfer.source"):
+        TransferConfig("whole")

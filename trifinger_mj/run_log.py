@@ -1,0 +1,88 @@
+"""What a training run writes as it goes: TensorBoard scalars, per-episode and evaluation CSVs, console progress.
+
+On resume every log is cut back to the checkpoint's env step, so the curves continue without a gap and
+without duplicated steps.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+import time
+from pathlib import Path
+from typing import Iterable, Mapping
+
+from torch.utils.tensorboard import SummaryWriter
+
+EPISODE_FIELDS = ("env_step", "episode", "stage", "return", "length", "fractional_success",
+                  "mean_fractional_success", "success", "wall_time")
+EVAL_FIELDS = ("env_step", "stage", "episodes", "return_mean", "return_std", "fractional_success_mean",
+               "fractional_success_std", "mean_fractional_success_mean", "mean_fractional_success_std",
+               "success_mean", "success_std", "iou_mean", "iou_std")
+
+
+class CsvLog:
+    """An append-only CSV with a header, flushed per row; reopening keeps rows up to `keep_until` only."""
+
+    def __init__(self, path: Path, fields: Iterable[str], keep_until: int | None = None) -> None:
+        self.fields = tuple(fields)
+        kept = []
+        if path.exists() and keep_until is not None:
+            with open(path, newline="") as f:
+                kept = [row for row in csv.DictReader(f) if int(row["env_step"]) <= keep_until]
+        self._file = open(path, "w", newline="")
+        self._writer = csv.DictWriter(self._file, self.fields, extrasaction="ignore")
+        self._writer.writeheader()
+        self._writer.writerows(kept)
+        self._file.flush()
+
+    def write(self, row: Mapping[str, object]) -> None:
+        self._writer.writerow(row)
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class RunLog:
+    def __init__(self, run_dir: Path, total_steps: int, resume_step: int = 0, quiet: bool = False) -> None:
+        self.tensorboard = SummaryWriter(str(run_dir / "tb"), purge_step=resume_step if resume_step else None)
+        self.episodes = CsvLog(run_dir / "episodes.csv", EPISODE_FIELDS, keep_until=resume_step)
+        self.evaluations = CsvLog(run_dir / "evaluations.csv", EVAL_FIELDS, keep_until=resume_step)
+        self.total_steps = total_steps
+        self.quiet = quiet
+        self._start_time = time.monotonic()
+        self._start_step = resume_step
+        self._last_time, self._last_step = self._start_time, resume_step
+
+    def scalars(self, step: int, values: Mapping[str, float]) -> None:
+        for tag, value in values.items():
+            self.tensorboard.add_scalar(tag, value, step)
+
+    def message(self, text: str) -> None:
+        if not self.quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    def progress(self, step: int, stage: str, recent_return: float, recent_success: float) -> float:
+        """Print one progress line; returns the env steps/s since the previous line."""
+        now = time.monotonic()
+        rate = (step - self._last_step) / max(now - self._last_time, 1e-9)
+        overall = (step - self._start_step) / max(now - self._start_time, 1e-9)
+        eta = (self.total_steps - step) / max(overall, 1e-9)
+        self._last_time, self._last_step = now, step
+        self.message(
+            f"[{100 * step / self.total_steps:5.1f}%] step {step:,}/{self.total_steps:,} | {rate:6.0f} steps/s | "
+            f"ETA {_duration(eta)} | stage {stage} | return {recent_return:8.2f} | success {recent_success:.2f}"
+        )
+        return rate
+
+    def close(self) -> None:
+        self.tensorboard.close()
+        self.episodes.close()
+        self.evaluations.close()
+
+
+def _duration(seconds: float) -> str:
+    seconds = int(seconds)
+    hours, rest = divmod(seconds, 3600)
+    return f"{hours}h{rest // 60:02d}m" if hours else f"{rest // 60}m{rest % 60:02d}s"

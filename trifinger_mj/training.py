@@ -1,0 +1,294 @@
+"""The training loop: SAC on a TriFinger task, with a curriculum, transfer, logging, evaluation and resume.
+
+`train(config, run_dir)` is all there is. It resumes by itself from `run_dir/checkpoints/latest.pt` (so a
+SLURM requeue that reruns the same command continues), writes a checkpoint every `checkpoint_every` env
+steps and on SIGTERM or SIGINT, and stops with a clear message on a non-finite loss or a physics blow-up,
+keeping the last good checkpoint. Checkpoints are written between episodes, so a resumed run starts a
+fresh episode with the environment's random stream where it was.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import signal
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+
+from trifinger_mj import interventions as iv
+from trifinger_mj.agent import RESUME, SAC, ReplayBuffer, SACConfig, load, save
+from trifinger_mj.curriculum import STAGE_NAMES, Curriculum, CurriculumConfig
+from trifinger_mj.env import PhysicsError, TriFingerEnv
+from trifinger_mj.evaluation import EvalConfig, run_episodes, summarize
+from trifinger_mj.run_log import RunLog
+from trifinger_mj.transfer import TransferConfig, apply_transfer
+
+RECENT_EPISODES = 20  # episodes in the console's and TensorBoard's rolling success rate
+EXIT_CODE_PREEMPTED = 143  # 128 + SIGTERM: the scheduler may requeue the job
+
+
+class TrainingError(RuntimeError):
+    """Training cannot go on (non-finite loss, physics blow-up); the last good checkpoint is kept."""
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    name: str
+    env: Mapping[str, Any] = field(default_factory=dict)  # TriFingerEnv arguments except the distribution
+    stages: Mapping[str, str] = field(default_factory=dict)  # stage name -> distribution in spaces.yaml
+    ood: str | None = None  # the out-of-distribution test distribution
+
+    def __post_init__(self) -> None:
+        unknown = [s for s in self.stages if s not in STAGE_NAMES]
+        if unknown:
+            raise ValueError(f"task {self.name}: unknown stages {unknown}; allowed: {list(STAGE_NAMES)}")
+        if "distribution" in self.env:
+            raise ValueError(f"task {self.name}: set stage distributions in task.stages, not task.env.distribution")
+        for name in [*self.stages.values(), *([self.ood] if self.ood else [])]:
+            iv.distribution(name)  # raises with the allowed names
+
+    def make_env(self, stage: str) -> TriFingerEnv:
+        return TriFingerEnv(**self.env, distribution=self.stages[stage])
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    task: TaskConfig
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    transfer: TransferConfig = field(default_factory=TransferConfig)
+    agent: SACConfig = field(default_factory=SACConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    seed: int = 0
+    total_steps: int = 20_000
+    checkpoint_every: int = 10_000
+    log_every: int = 1_000
+    save_replay: bool = False
+    torch_threads: int = 1
+    quiet: bool = False
+
+    def __post_init__(self) -> None:
+        if self.total_steps < 1:
+            raise ValueError(f"total_steps={self.total_steps!r} must be positive")
+        for name in ("checkpoint_every", "log_every", "torch_threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be a positive integer")
+        missing = [s for s in self.curriculum.stages if s not in self.task.stages]
+        if missing:
+            raise ValueError(
+                f"curriculum {self.curriculum.name} needs stages {missing}, which task {self.task.name} "
+                f"does not define (it has {list(self.task.stages)})"
+            )
+        self.curriculum.switch_points(self.total_steps)  # raises on bad switch points
+
+
+def config_from_dict(cfg: Mapping[str, Any]) -> TrainConfig:
+    """Typed configs from a composed run config as plain containers (what train.py and checkpoints hold)."""
+
+    def without_name(section: Mapping[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in section.items() if k != "name"}
+
+    task = cfg["task"]
+    return TrainConfig(
+        task=TaskConfig(name=task["name"], env=task["env"], stages=task["stages"], ood=task["ood"]),
+        curriculum=CurriculumConfig(**cfg["curriculum"]),
+        transfer=TransferConfig(**without_name(cfg["transfer"])),
+        agent=SACConfig(**without_name(cfg["agent"])),
+        eval=EvalConfig(**cfg["eval"]),
+        **{key: cfg[key] for key in ("seed", "total_steps", "checkpoint_every", "log_every", "save_replay",
+                                     "torch_threads", "quiet")},
+    )
+
+
+def config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    """The inverse of config_from_dict, as plain containers (stored in every checkpoint)."""
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, Mapping):
+            return {k: plain(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [plain(v) for v in value]
+        return value
+
+    return plain(dataclasses.asdict(config))
+
+
+def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Train (or resume, or report a finished run) in `run_dir`; returns the run's summary.
+
+    The typed config is stored with the checkpoints (config_to_dict), and `record` beside it (e.g. the
+    composed Hydra config, as plain containers).
+    """
+    run_dir = Path(run_dir)
+    checkpoints = run_dir / "checkpoints"
+    latest, final = checkpoints / "latest.pt", checkpoints / "final.pt"
+    summary_path = run_dir / "summary.json"
+    if final.exists() and summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+        if not config.quiet:
+            print(f"{run_dir} already finished at {summary['env_steps']:,} env steps; nothing to do")
+        return summary
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(config.torch_threads)
+    torch.manual_seed(config.seed)
+
+    curriculum = Curriculum(config.curriculum, config.total_steps)
+    env = config.task.make_env(curriculum.stage_name)
+    target_stage = config.curriculum.stages[-1]
+    eval_env = config.task.make_env(target_stage)
+    agent = SAC.for_spaces(env.observation_space, env.action_space, config.agent)
+    cfg = config.agent
+    buffer = ReplayBuffer(min(cfg.buffer_size, config.total_steps), agent.obs_dim, agent.act_dim, agent.device,
+                          cfg.timeout_as_terminal, seed=config.seed)
+    warmup_rng = np.random.default_rng(config.seed)
+    loop = {"env_steps": 0, "episodes": 0, "update_credit": 0.0, "warmup_until": cfg.learning_starts,
+            "last_eval": 0, "last_checkpoint": 0, "wall_time": 0.0}
+    env.reset(seed=config.seed)
+
+    if latest.exists():
+        loaded = load(latest, agent, RESUME)
+        extra = loaded.extra
+        loop.update(extra["loop"])
+        curriculum.load_state_dict(extra["curriculum"])
+        transfer_info = extra["transfer"]
+        warmup_rng.bit_generator.state = extra["rng"]["warmup"]
+        env.set_distribution(config.task.stages[curriculum.stage_name])
+        env.np_random.bit_generator.state = extra["rng"]["env"]
+        replay_path = checkpoints / "replay.pt"
+        if config.save_replay and replay_path.exists():
+            buffer.load_state_dict(torch.load(replay_path, weights_only=True))
+        else:  # refill before updating again, with the current policy
+            loop["warmup_until"] = loop["env_steps"] + cfg.learning_starts
+        resumed_from = loop["env_steps"]
+    else:
+        transfer_info = apply_transfer(agent, config.transfer)
+        resumed_from = 0
+    policy_warmup = transfer_info["mode"] != "none" and config.transfer.warmup_with_policy or resumed_from > 0
+
+    log = RunLog(run_dir, config.total_steps, resume_step=resumed_from, quiet=config.quiet)
+    if resumed_from:
+        log.message(f"resuming {run_dir} at env step {resumed_from:,} (stage {curriculum.stage_name})")
+    elif transfer_info["mode"] != "none":
+        log.message(f"{transfer_info['mode']} transfer from {transfer_info['checkpoint']}")
+    stop_signal: list[int] = []
+    previous_handlers = {s: signal.signal(s, lambda signum, _: stop_signal.append(signum))
+                         for s in (signal.SIGTERM, signal.SIGINT)}
+
+    def save_checkpoint(path: Path) -> None:
+        save(path, agent, counters={"env_steps": loop["env_steps"], "episodes": loop["episodes"]}, extra={
+            "loop": dict(loop), "curriculum": curriculum.state_dict(), "transfer": transfer_info,
+            "rng": {"warmup": warmup_rng.bit_generator.state, "env": env.np_random.bit_generator.state},
+            "config": config_to_dict(config), "record": dict(record or {}),
+        })
+        if config.save_replay:
+            torch.save(buffer.state_dict(), checkpoints / "replay.pt")
+        loop["last_checkpoint"] = loop["env_steps"]
+
+    def evaluate() -> dict[str, float]:
+        rows = run_episodes(lambda o: agent.act(o, deterministic=True), eval_env, config.eval.episodes,
+                            config.eval.seed, config.eval.initial_joint_noise)
+        result = summarize(rows)
+        log.evaluations.write({"env_step": loop["env_steps"], "stage": curriculum.stage, **result})
+        log.scalars(loop["env_steps"], {f"eval/{k}": v for k, v in result.items() if k != "episodes"})
+        log.message(f"  eval at {loop['env_steps']:,}: fractional success {result['fractional_success_mean']:.3f}"
+                    f" +- {result['fractional_success_std']:.3f}, success rate {result['success_mean']:.2f},"
+                    f" return {result['return_mean']:.1f} ({config.eval.episodes} episodes, {target_stage})")
+        loop["last_eval"] = loop["env_steps"]
+        return result
+
+    recent = deque(maxlen=RECENT_EPISODES)
+    episode_return, fractional_sum, episode_length = 0.0, 0.0, 0
+    obs, _ = env.reset()
+    started = time.monotonic() - loop["wall_time"]
+    updates_at_log, time_at_log = agent.num_updates, time.monotonic()
+    try:
+        while loop["env_steps"] < config.total_steps:
+            if loop["env_steps"] < loop["warmup_until"] and not policy_warmup:
+                action = warmup_rng.uniform(-1.0, 1.0, agent.act_dim).astype(np.float32)
+            else:
+                action = agent.act(obs)
+            try:
+                next_obs, reward, terminated, truncated, info = env.step(action)
+            except PhysicsError as err:
+                raise TrainingError(f"physics blow-up at env step {loop['env_steps']:,}: {err}") from err
+            buffer.add(obs, action, reward, next_obs, terminated, truncated)
+            obs = next_obs
+            loop["env_steps"] += 1
+            step = loop["env_steps"]
+            episode_return += reward
+            fractional_sum += info["fractional_success"]
+            episode_length += 1
+
+            if step >= loop["warmup_until"] and len(buffer) >= cfg.batch_size:
+                loop["update_credit"] += cfg.updates_per_step
+                while loop["update_credit"] >= 1.0:
+                    agent.update(buffer.sample(cfg.batch_size))
+                    loop["update_credit"] -= 1.0
+
+            if step % config.log_every == 0:
+                metrics = agent.metrics()
+                bad = [k for k, v in metrics.items() if not math.isfinite(v)]
+                if bad:
+                    raise TrainingError(f"non-finite {bad} at env step {step:,}: {metrics}")
+                now = time.monotonic()
+                updates_per_s = (agent.num_updates - updates_at_log) / max(now - time_at_log, 1e-9)
+                updates_at_log, time_at_log = agent.num_updates, now
+                returns = [r for r, _ in recent]
+                rate = log.progress(step, f"{curriculum.stage + 1}/{len(config.curriculum.stages)} "
+                                          f"{curriculum.stage_name}",
+                                    float(np.mean(returns)) if returns else float("nan"),
+                                    float(np.mean([s for _, s in recent])) if recent else 0.0)
+                log.scalars(step, {f"train/{k}": v for k, v in metrics.items()})
+                log.scalars(step, {"time/steps_per_s": rate, "time/updates_per_s": updates_per_s,
+                                   "curriculum/stage": curriculum.stage})
+
+            if terminated or truncated:
+                loop["episodes"] += 1
+                success = bool(info["success"])
+                recent.append((episode_return, success))
+                row = {"env_step": step, "episode": loop["episodes"], "stage": curriculum.stage,
+                       "return": episode_return, "length": episode_length,
+                       "fractional_success": info["fractional_success"],
+                       "mean_fractional_success": fractional_sum / episode_length, "success": int(success),
+                       "wall_time": time.monotonic() - started}
+                log.episodes.write(row)
+                log.scalars(step, {"episode/return": episode_return, "episode/length": episode_length,
+                                   "episode/fractional_success": row["fractional_success"],
+                                   "episode/mean_fractional_success": row["mean_fractional_success"],
+                                   "episode/success_rate": float(np.mean([s for _, s in recent]))})
+                episode_return, fractional_sum, episode_length = 0.0, 0.0, 0
+                if curriculum.on_episode_end(step, success):
+                    env.set_distribution(config.task.stages[curriculum.stage_name])
+                    log.scalars(step, {"curriculum/stage": curriculum.stage})
+                    log.message(f"  curriculum: stage {curriculum.stage_name} from env step {step:,}")
+                if config.eval.every and step - loop["last_eval"] >= config.eval.every:
+                    evaluate()
+                loop["wall_time"] = time.monotonic() - started
+                if step - loop["last_checkpoint"] >= config.checkpoint_every or stop_signal:
+                    save_checkpoint(latest)
+                if stop_signal:
+                    log.message(f"stopped by signal {stop_signal[0]} at env step {step:,}; checkpoint {latest}; "
+                                "rerun the same command to resume")
+                    raise SystemExit(EXIT_CODE_PREEMPTED)
+                obs, _ = env.reset()
+
+        final_eval = evaluate()
+        loop["wall_time"] = time.monotonic() - started
+        save_checkpoint(latest)
+        save_checkpoint(final)
+        summary = {"env_steps": loop["env_steps"], "episodes": loop["episodes"], "updates": agent.num_updates,
+                   "wall_time_s": loop["wall_time"], "stage_switches": curriculum.switches,
+                   "transfer": transfer_info, "final_eval": final_eval}
+        summary_path.write_text(json.dumps(summary, indent=2))
+        log.message(f"finished {loop['env_steps']:,} env steps in {loop['wall_time'] / 60:.1f} min; {run_dir}")
+        return summary
+    finally:
+        log.close()
+        for s, handler in previous_handlers.items():
+            signal.signal(s, handler)

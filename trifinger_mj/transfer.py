@@ -1,0 +1,64 @@
+"""Transfer: what a new run takes from an earlier one before it starts.
+
+- none:   a fresh agent;
+- whole:  actor, critic (and its target) and temperature, with fresh optimizers (the paper's Figure 2);
+- policy: the actor only; critic and temperature start fresh (Figure 3).
+The source is a run directory (its final checkpoint, else its latest) or a checkpoint file. Within-task
+transfer pre-trains on the fixed task; across-task transfer pre-trains on grasping.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from trifinger_mj.agent import POLICY_ONLY, SAC, WHOLE_MODEL, load
+
+MODES = {"none": (), "whole": WHOLE_MODEL, "policy": POLICY_ONLY}
+CHECKPOINT_NAMES = ("final.pt", "latest.pt")
+
+
+@dataclass(frozen=True)
+class TransferConfig:
+    mode: str = "none"
+    source: str | None = None  # a run directory or a checkpoint file
+    warmup_with_policy: bool = True  # collect the first learning_starts steps with the loaded policy
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"transfer.mode={self.mode!r} is unknown; allowed: {list(MODES)}")
+        if self.mode != "none" and not self.source:
+            raise ValueError(f"transfer.mode={self.mode!r} needs transfer.source: a run directory or checkpoint file")
+        if self.mode == "none" and self.source:
+            raise ValueError(f"transfer.source={self.source!r} is set but transfer.mode is 'none'; pick whole or policy")
+
+
+def resolve_source(source: str | Path) -> Path:
+    """The checkpoint file a source names; raises ValueError saying what was looked for."""
+    path = Path(source).expanduser()
+    if path.is_file():
+        return path
+    if path.is_dir():
+        for name in CHECKPOINT_NAMES:
+            candidate = path / "checkpoints" / name
+            if candidate.is_file():
+                return candidate
+        raise ValueError(
+            f"transfer.source={str(source)!r} is a directory without checkpoints/{' or checkpoints/'.join(CHECKPOINT_NAMES)}; "
+            "point it at a finished run or a checkpoint file"
+        )
+    raise ValueError(f"transfer.source={str(source)!r} does not exist")
+
+
+def apply_transfer(agent: SAC, config: TransferConfig) -> dict:
+    """Load the configured parts into `agent`; returns what was loaded, for the run's records."""
+    if config.mode == "none":
+        return {"mode": "none"}
+    path = resolve_source(config.source)
+    try:
+        loaded = load(path, agent, MODES[config.mode])
+    except ValueError as err:
+        raise ValueError(f"transfer.source={config.source!r} does not fit this run ({config.mode} transfer): {err}") from err
+    source_steps = int(loaded.counters.get("env_steps", 0))
+    return {"mode": config.mode, "checkpoint": str(path.resolve()), "parts": list(loaded.parts),
+            "source_env_steps": source_steps}
