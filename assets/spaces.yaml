@@ -110,3 +110,20 @@ distributions:
   mass_ood:
     base: paper_fixed
     block_mass: [0.015, 0.6]
+
+# CausalWorld's pushing evaluation protocols, adapted to these variables: each draws the listed variables
+# from space A or B once, right after reset, on top of the evaluated task's fixed configuration.
+# `all` draws every variable of the space.
+protocols:
+  P0: {}
+  P1: {block_mass: A}
+  P2: {block_mass: B}
+  P3: {block_size: A}
+  P4: {block_position: A, block_yaw: A}
+  P5: {goal_position: A, goal_yaw: A}
+  P6: {block_position: B, block_yaw: B, goal_position: B, goal_yaw: B}
+  P7: {block_position: A, block_yaw: A, goal_position: A, goal_yaw: A, block_mass: A}
+  P8: {block_position: B, block_yaw: B, goal_position: B, goal_yaw: B, block_mass: B}
+  P9: {block_position: B, block_yaw: B, goal_position: B, goal_yaw: B, block_mass: B, floor_friction: B}
+  P10: {all: A}
+  P11: {all: B}

@@ -200,3 +200,12 @@ def test_inline_spaces_parse_like_the_yaml():
         iv.as_space({"block_mass": [0.2, 0.1]})
     with pytest.raises(ValueError, match="block_size: 2 values given, expected 3"):
         iv.as_space({"block_size": [[0.01, 0.02], [0.03, 0.04]]})
+
+
+def test_observation_after_an_intervention_shows_it():
+    env = gym.make("TriFingerPush-v0")
+    env.reset(seed=0)
+    env.unwrapped.do_intervention({"block_size": [0.065, 0.065, 0.09]})
+    obs = env.unwrapped.observation()
+    assert obs[31] == pytest.approx(2 * 0.06 / 0.07 - 1) and obs[48] == obs[31]  # block and tied goal height
+    assert obs[34] == pytest.approx(2 * 0.045 / 0.5 - 1, abs=1e-6)  # put back on the table

@@ -93,9 +93,9 @@ def _parse_range(name: str, entry: Any) -> Range:
     if isinstance(entry, Mapping):
         low, high = _broadcast(name, entry["low"]), _broadcast(name, entry["high"])
         return _checked(name, Range(low, high, bool(entry.get("isotropic", False))))
-    if isinstance(entry, (list, tuple)) and len(entry) == 2 and VARIABLES[name] != 2:
-        return _checked(name, Range(_broadcast(name, entry[0]), _broadcast(name, entry[1])))
-    if isinstance(entry, (list, tuple)) and len(entry) == 2 and all(isinstance(e, (list, tuple)) for e in entry):
+    pair = isinstance(entry, (list, tuple)) and len(entry) == 2
+    # [low, high]; a 2-value variable's range needs two lists, since [r, theta] alone is a fixed value.
+    if pair and (VARIABLES[name] != 2 or all(isinstance(e, (list, tuple)) for e in entry)):
         return _checked(name, Range(_broadcast(name, entry[0]), _broadcast(name, entry[1])))
     value = _broadcast(name, entry)
     return Range(value, value.copy())
@@ -145,12 +145,20 @@ def distribution(name: str) -> Space:
     return _resolve("distributions", name)
 
 
-def space_names() -> list[str]:
-    return sorted([*_spaces_file()["spaces"], "A_B"])
+def protocol(name: str, base: Space) -> Space:
+    """A CausalWorld evaluation protocol ("P0" to "P11") as a distribution on top of `base`."""
+    protocols = _spaces_file()["protocols"]
+    if name not in protocols:
+        raise ValueError(f"unknown protocol {name!r}; allowed: {sorted(protocols, key=lambda p: int(p[1:]))}")
+    dist = dict(base)
+    for variable, space_name in protocols[name].items():
+        source = space(space_name)
+        dist.update(source if variable == "all" else {variable: source[variable]})
+    return dist
 
 
-def distribution_names() -> list[str]:
-    return sorted(_spaces_file()["distributions"])
+def protocol_names() -> list[str]:
+    return sorted(_spaces_file()["protocols"], key=lambda p: int(p[1:]))
 
 
 def as_space(value: str | Mapping[str, Any], kind: str = "space") -> Space:

@@ -1,0 +1,103 @@
+"""evaluate and analyze on synthetic sweeps and on a tiny real run: metrics, figures, report."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from trifinger_mj import analyze, evaluate
+from trifinger_mj.training import train
+
+from test_training import tiny_config, tiny_task
+
+
+def write_run(path, values, stage_switch=None, source_steps=0):
+    path.mkdir(parents=True)
+    with open(path / "episodes.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["env_step", "episode", "stage", "return", "length", "fractional_success",
+                         "mean_fractional_success", "success", "wall_time"])
+        for k, v in enumerate(values):
+            step = (k + 1) * 100
+            stage = int(stage_switch is not None and step > stage_switch)
+            writer.writerow([step, k + 1, stage, 10 * v, 100, v, v, int(v > 0.9), k])
+    summary = {"stage_switches": [stage_switch] if stage_switch else [],
+               "transfer": {"mode": "whole" if source_steps else "none", "source_env_steps": source_steps}}
+    (path / "summary.json").write_text(json.dumps(summary))
+
+
+@pytest.fixture
+def sweep(tmp_path):
+    ramp = np.linspace(0, 1, 100)
+    for seed in range(3):
+        write_run(tmp_path / "transfer=none" / f"seed={seed}", ramp * 0.8)
+        write_run(tmp_path / "transfer=whole" / f"seed={seed}", np.minimum(0.3 + ramp, 1.0), source_steps=2000)
+        write_run(tmp_path / "curriculum=two_stage" / f"seed={seed}", np.full(100, 0.2), stage_switch=5000)
+    return tmp_path
+
+
+def test_metrics_against_the_baseline(sweep):
+    runs = analyze.find_runs([sweep], "fractional_success")
+    assert len(runs) == 9 and {r.condition for r in runs} == {"transfer=none", "transfer=whole", "curriculum=two_stage"}
+    results = analyze.analyze(runs, "transfer=none", window=10, threshold=0.75, count_source_steps=False)
+    whole, base, flat = results["transfer=whole"], results["transfer=none"], results["curriculum=two_stage"]
+    ramp = np.linspace(0, 1, 100)
+    expected_jump = np.mean(np.minimum(0.3 + ramp, 1.0)[:10]) - np.mean(0.8 * ramp[:10])
+    assert whole["jump_start"][0] == pytest.approx(expected_jump)  # identical seeds: zero-width intervals
+    assert whole["jump_start"][1] == whole["jump_start"][2]
+    assert base["jump_start"][0] == pytest.approx(0.0)
+    assert whole["asymptotic_gain"][0] > 0.1
+    assert whole["transfer_ratio"][0] > 1.0
+    assert flat["reached"] == 0 and np.isnan(flat["time_to_threshold"][0])  # never reached, still reported
+    assert base["reached"] == 3
+    counted = analyze.analyze(runs, "transfer=none", window=10, threshold=0.75, count_source_steps=True)
+    assert counted["transfer=whole"]["time_to_threshold"][0] == whole["time_to_threshold"][0] + 2000
+
+
+def test_target_stage_only_drops_earlier_stages(sweep):
+    runs = analyze.find_runs([sweep / "curriculum=two_stage"], "fractional_success", target_stage_only=True)
+    assert all(r.steps[0] == 100.0 and len(r.steps) == 50 for r in runs)
+
+
+def test_unknown_baseline_and_empty_dirs(sweep, tmp_path):
+    runs = analyze.find_runs([sweep], "return")
+    with pytest.raises(ValueError, match="baseline condition 'scratch' not found"):
+        analyze.analyze(runs, "scratch", 10, 0.5, False)
+    (tmp_path / "empty").mkdir()
+    assert analyze.main([str(tmp_path / "empty")]) == 2
+
+
+def test_report_and_figures_from_a_synthetic_sweep(sweep, capsys):
+    assert analyze.main([str(sweep), "--baseline", "transfer=none", "--threshold", "0.75", "--window", "10"]) == 0
+    out = sweep / "analysis"
+    report = (out / "report.md").read_text()
+    assert "| transfer=whole | 3 |" in report and "never (0/3)" in report
+    assert (out / "learning_curves.png").stat().st_size > 10_000
+    assert json.loads((out / "metrics.json").read_text())["transfer=whole"]["seeds"] == 3
+
+
+def test_evaluate_and_analyze_a_tiny_real_run(tmp_path, capsys):
+    run = tmp_path / "sweep" / "task=goal" / "seed=0"
+    train(tiny_config(task=tiny_task("goal")), run)
+    assert evaluate.main([str(run), "--episodes", "2", "--splits", "in,ood,P0,P11"]) == 0
+    results = json.loads((run / "eval" / "results.json").read_text())
+    assert set(results["splits"]) == {"in", "ood", "P0", "P11"}
+    assert results["splits"]["in"]["episodes"] == 2
+    # The same seeds give the same numbers.
+    assert evaluate.main([str(run), "--episodes", "2", "--splits", "in", "--out", str(tmp_path / "again")]) == 0
+    again = json.loads((tmp_path / "again" / "results.json").read_text())
+    assert again["splits"]["in"] == results["splits"]["in"]
+    assert analyze.main([str(tmp_path / "sweep"), "--metric", "return", "--baseline", "task=goal"]) == 0
+    out = tmp_path / "sweep" / "analysis"
+    assert (out / "learning_curves.png").exists() and (out / "evaluation.png").exists()
+    assert "## Evaluation" in (out / "report.md").read_text()
+
+
+def test_evaluate_errors(tmp_path, capsys):
+    assert evaluate.main([str(tmp_path / "missing")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    run = tmp_path / "run"
+    train(tiny_config(total_steps=100), run)
+    assert evaluate.main([str(run), "--splits", "in,P12"]) == 2
+    assert "unknown split(s) ['P12']" in capsys.readouterr().err

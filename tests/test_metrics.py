@@ -1,0 +1,50 @@
+"""Transfer metrics on synthetic curves with known answers, and the bootstrap on known cases."""
+
+import numpy as np
+import pytest
+
+from trifinger_mj import metrics
+
+STEPS = np.arange(1, 101) * 100.0  # 100 episodes of 100 steps
+
+
+def test_rolling_mean():
+    np.testing.assert_allclose(metrics.rolling_mean([1, 2, 3, 4], 2), [1, 1.5, 2.5, 3.5])
+    with pytest.raises(ValueError, match="window"):
+        metrics.rolling_mean([1.0], 0)
+
+
+def test_linear_ramp_has_known_metrics():
+    values = np.linspace(0.0, 1.0, 100)  # 0 at the first episode, 1 at the last
+    assert metrics.jump_start(values, 10) == pytest.approx(np.mean(values[:10]))
+    assert metrics.asymptotic(values, 10) == pytest.approx(np.mean(values[-10:]))
+    # With no smoothing the ramp reaches 0.5 at episode 50 (index 49.5 -> 50), i.e. step 5100.
+    assert metrics.time_to_threshold(STEPS, values, 0.5, 1) == 5100.0
+    # Smoothing delays it by half a window.
+    assert metrics.time_to_threshold(STEPS, values, 0.5, 11) == 5600.0
+    # The area of a ramp from 0 to 1 is one half of the horizon.
+    assert metrics.area_under_curve(STEPS, values, 1) == pytest.approx(0.5, abs=0.01)
+
+
+def test_run_that_never_reaches_the_threshold():
+    assert metrics.time_to_threshold(STEPS, np.full(100, 0.3), 0.5, 5) is None
+
+
+def test_step_curve():
+    values = np.where(STEPS > 3000, 1.0, 0.0)
+    assert metrics.time_to_threshold(STEPS, values, 1.0, 1) == 3100.0
+    assert metrics.area_under_curve(STEPS, values, 1) == pytest.approx(0.7)
+    grid = np.array([0.0, 50.0, 3000.0, 3100.0, 10_000.0])
+    np.testing.assert_array_equal(metrics.on_grid(STEPS, values, grid, 1), [np.nan, np.nan, 0.0, 1.0, 1.0])
+
+
+def test_bootstrap_known_cases():
+    assert metrics.bootstrap_ci([0.4, 0.4, 0.4]) == pytest.approx((0.4, 0.4, 0.4))
+    assert metrics.bootstrap_ci([0.7]) == (0.7, 0.7, 0.7)
+    assert all(np.isnan(metrics.bootstrap_ci([])))
+    samples = np.random.default_rng(0).normal(1.0, 2.0, 400)
+    mean, low, high = metrics.bootstrap_ci(samples)
+    half_width = 1.96 * samples.std() / np.sqrt(samples.size)  # the normal approximation
+    assert mean == pytest.approx(samples.mean())
+    assert low == pytest.approx(mean - half_width, abs=0.03) and high == pytest.approx(mean + half_width, abs=0.03)
+    assert metrics.bootstrap_ci(samples, seed=1) != (mean, low, high)  # resampling is seeded, not fixed

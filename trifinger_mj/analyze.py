@@ -1,0 +1,263 @@
+"""python -m trifinger_mj.analyze DIR [DIR ...] [--baseline CONDITION] [--metric fractional_success] [--out DIR]
+
+Groups runs by condition (a sweep's `<condition>/seed=<k>` folders, or each run on its own), computes per
+seed the jump start, time to threshold, asymptotic performance, area under the curve and transfer ratio
+against the baseline condition, summarises them across seeds with bootstrap 95 % confidence intervals,
+and writes report.md with the table, learning curves (mean and confidence band, stage-switch markers)
+and, where `python -m trifinger_mj.evaluate` was run, bars of in- and out-of-distribution success.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from trifinger_mj import metrics
+
+METRICS = ("fractional_success", "mean_fractional_success", "success", "return")
+_SEED_DIR = re.compile(r"^seed=(\d+)$")
+
+
+@dataclass
+class Run:
+    path: Path
+    condition: str
+    seed: int
+    steps: np.ndarray
+    values: np.ndarray
+    stages: np.ndarray
+    summary: dict = field(default_factory=dict)
+    evaluation: dict = field(default_factory=dict)
+
+    @property
+    def source_steps(self) -> int:
+        return int(self.summary.get("transfer", {}).get("source_env_steps", 0))
+
+    @property
+    def switches(self) -> list[int]:
+        return list(self.summary.get("stage_switches", []))
+
+
+def find_runs(paths: list[Path], metric: str, target_stage_only: bool = False) -> list[Run]:
+    """Every run (a folder with episodes.csv) under `paths`."""
+    runs = []
+    for root in paths:
+        if not root.exists():
+            raise ValueError(f"{root} does not exist")
+        for csv_path in sorted(root.rglob("episodes.csv")):
+            run_dir = csv_path.parent
+            match = _SEED_DIR.match(run_dir.name)
+            condition, seed = (run_dir.parent.name, int(match.group(1))) if match else (run_dir.name, 0)
+            with open(csv_path, newline="") as f:
+                rows = list(csv.DictReader(f))
+            if not rows:
+                continue
+            steps = np.array([int(r["env_step"]) for r in rows], dtype=float)
+            values = np.array([float(r[metric]) for r in rows])
+            stages = np.array([int(r["stage"]) for r in rows])
+            if target_stage_only:  # drop earlier curriculum stages and count steps from the final stage's start
+                first = int(np.argmax(stages == stages.max()))
+                start = steps[first - 1] if first else 0.0  # where the previous stage's last episode ended
+                steps, values, stages = steps[first:] - start, values[first:], stages[first:]
+            summary = _read_json(run_dir / "summary.json")
+            evaluation = _read_json(run_dir / "eval" / "results.json").get("splits", {})
+            runs.append(Run(run_dir, condition, seed, steps, values, stages, summary, evaluation))
+    return runs
+
+
+def _read_json(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def per_seed_metrics(run: Run, window: int, threshold: float, count_source_steps: bool) -> dict[str, float | None]:
+    ttt = metrics.time_to_threshold(run.steps, run.values, threshold, window)
+    if ttt is not None and count_source_steps:
+        ttt += run.source_steps
+    return {
+        "start": metrics.jump_start(run.values, window),
+        "final": metrics.asymptotic(run.values, window),
+        "time_to_threshold": ttt,
+        "area": metrics.area_under_curve(run.steps, run.values, window),
+    }
+
+
+def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float,
+            count_source_steps: bool) -> dict[str, dict]:
+    """Per condition: per-seed metrics and their across-seed means with bootstrap CIs."""
+    conditions: dict[str, list[Run]] = {}
+    for run in runs:
+        conditions.setdefault(run.condition, []).append(run)
+    if baseline is not None and baseline not in conditions:
+        raise ValueError(f"baseline condition {baseline!r} not found; conditions: {sorted(conditions)}")
+    per_seed = {c: [per_seed_metrics(r, window, threshold, count_source_steps) for r in rs] for c, rs in conditions.items()}
+    base = per_seed.get(baseline, [])
+    base_start = np.mean([m["start"] for m in base]) if base else np.nan
+    base_final = np.mean([m["final"] for m in base]) if base else np.nan
+    base_area = np.mean([m["area"] for m in base]) if base else np.nan
+    results = {}
+    for condition, seeds in per_seed.items():
+        reached = [m["time_to_threshold"] for m in seeds if m["time_to_threshold"] is not None]
+        results[condition] = {
+            "seeds": len(seeds),
+            "start": metrics.bootstrap_ci([m["start"] for m in seeds]),
+            "final": metrics.bootstrap_ci([m["final"] for m in seeds]),
+            "area": metrics.bootstrap_ci([m["area"] for m in seeds]),
+            "jump_start": metrics.bootstrap_ci([m["start"] - base_start for m in seeds]),
+            "asymptotic_gain": metrics.bootstrap_ci([m["final"] - base_final for m in seeds]),
+            "transfer_ratio": metrics.bootstrap_ci([m["area"] / base_area if base_area else np.nan for m in seeds]),
+            "time_to_threshold": metrics.bootstrap_ci(reached) if reached else (np.nan, np.nan, np.nan),
+            "reached": len(reached),
+            "per_seed": seeds,
+        }
+    return results
+
+
+def _ci(value: tuple[float, float, float], digits: int = 3) -> str:
+    mean, low, high = value
+    if np.isnan(mean):
+        return "n/a"
+    return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def plot_curves(runs: list[Run], window: int, metric: str, path: Path, points: int = 200) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    conditions: dict[str, list[Run]] = {}
+    for run in runs:
+        conditions.setdefault(run.condition, []).append(run)
+    for index, (condition, group) in enumerate(sorted(conditions.items())):
+        color = f"C{index % 10}"
+        grid = np.linspace(max(r.steps[0] for r in group), min(r.steps[-1] for r in group), points)
+        curves = np.array([metrics.on_grid(r.steps, r.values, grid, window) for r in group])
+        mean = np.nanmean(curves, axis=0)
+        bands = np.array([metrics.bootstrap_ci(curves[:, i], resamples=1000)[1:] for i in range(points)])
+        ax.plot(grid, mean, color=color, label=f"{condition} (n={len(group)})")
+        ax.fill_between(grid, bands[:, 0], bands[:, 1], color=color, alpha=0.2, linewidth=0)
+        for switch in sorted({s for r in group for s in r.switches}):
+            ax.axvline(switch, color=color, linestyle="--", linewidth=0.8, alpha=0.7)
+    ax.set_xlabel("env steps on the target run")
+    ax.set_ylabel(f"{metric.replace('_', ' ')} (rolling mean of {window} episodes)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_evaluation(runs: list[Run], path: Path) -> bool:
+    """Bars of in- and out-of-distribution fractional success per condition; False if nothing was evaluated."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    conditions = sorted({r.condition for r in runs if r.evaluation})
+    splits = [s for s in ("in", "ood") if any(s in r.evaluation for r in runs)]
+    if not conditions or not splits:
+        return False
+    fig, ax = plt.subplots(figsize=(max(5, 1.4 * len(conditions)), 3.8))
+    width = 0.8 / len(splits)
+    for j, split in enumerate(splits):
+        means, errors = [], []
+        for condition in conditions:
+            values = [r.evaluation[split]["fractional_success_mean"] for r in runs
+                      if r.condition == condition and split in r.evaluation]
+            mean, low, high = metrics.bootstrap_ci(values)
+            means.append(mean)
+            errors.append([mean - low, high - mean])
+        x = np.arange(len(conditions)) + (j - (len(splits) - 1) / 2) * width
+        ax.bar(x, means, width, yerr=np.array(errors).T, capsize=3, label=f"{split}-distribution")
+    ax.set_xticks(np.arange(len(conditions)), conditions, rotation=20, ha="right", fontsize=7)
+    ax.set_ylabel("last-step fractional success")
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True
+
+
+def write_report(results: dict, runs: list[Run], args: argparse.Namespace, out: Path, has_eval: bool) -> Path:
+    lines = [
+        "# Transfer and curriculum comparison", "",
+        f"Runs: {len(runs)} in {len(results)} conditions, from {', '.join(str(p) for p in args.dirs)}.", "",
+        f"- Metric: `{args.metric}` per training episode, smoothed by a rolling mean of {args.window} episodes.",
+        f"- Baseline: `{args.baseline}`." if args.baseline else "- Baseline: none given (differences omitted).",
+        f"- Threshold: {args.threshold} (runs that never reach it are counted, not dropped).",
+        "- Source-task (pre-training) steps are " + ("added to time to threshold." if args.count_source_steps
+                                                      else "not counted."),
+        "- Earlier curriculum stages are " + ("dropped; steps count from the final stage's start."
+                                              if args.target_stage_only else "part of the curve."),
+        "- Values: mean across seeds [95 % percentile-bootstrap CI]. Area: mean of the smoothed curve over the run.",
+        "",
+        "| condition | seeds | start | final | jump start | asymptotic gain | time to threshold (reached) | area | transfer ratio |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for condition, r in sorted(results.items()):
+        ttt = "never" if not r["reached"] else f"{_ci(r['time_to_threshold'], 0)}"
+        lines.append(
+            f"| {condition} | {r['seeds']} | {_ci(r['start'])} | {_ci(r['final'])} | {_ci(r['jump_start'])} | "
+            f"{_ci(r['asymptotic_gain'])} | {ttt} ({r['reached']}/{r['seeds']}) | {_ci(r['area'])} | "
+            f"{_ci(r['transfer_ratio'])} |"
+        )
+    lines += ["", "![learning curves](learning_curves.png)", ""]
+    if has_eval:
+        lines += ["## Evaluation (deterministic policy, fixed seeds)", "",
+                  "| condition | split | fractional success | success rate | seeds |", "|---|---|---|---|---|"]
+        for condition in sorted({r.condition for r in runs if r.evaluation}):
+            for split in ("in", "ood"):
+                group = [r.evaluation[split] for r in runs if r.condition == condition and split in r.evaluation]
+                if group:
+                    fs = metrics.bootstrap_ci([g["fractional_success_mean"] for g in group])
+                    sr = metrics.bootstrap_ci([g["success_mean"] for g in group])
+                    lines.append(f"| {condition} | {split} | {_ci(fs)} | {_ci(sr, 2)} | {len(group)} |")
+        lines += ["", "![evaluation](evaluation.png)", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m trifinger_mj.analyze", description=__doc__.split("\n")[0])
+    parser.add_argument("dirs", nargs="+", type=Path, help="run directories or a sweep directory")
+    parser.add_argument("--baseline", help="the condition the others are compared with (e.g. the from-scratch runs)")
+    parser.add_argument("--metric", default="fractional_success", choices=METRICS)
+    parser.add_argument("--threshold", type=float, default=0.5, help="for time to threshold (default 0.5)")
+    parser.add_argument("--window", type=int, default=20, help="episodes in the rolling mean (default 20)")
+    parser.add_argument("--count-source-steps", action="store_true", help="add pre-training steps to time to threshold")
+    parser.add_argument("--target-stage-only", action="store_true", help="drop earlier curriculum stages")
+    parser.add_argument("--out", type=Path, help="output directory (default: the first DIR/analysis)")
+    args = parser.parse_args(argv)
+    try:
+        runs = find_runs(args.dirs, args.metric, args.target_stage_only)
+        if not runs:
+            raise ValueError(f"no runs (folders with episodes.csv) under {[str(d) for d in args.dirs]}")
+        results = analyze(runs, args.baseline, args.window, args.threshold, args.count_source_steps)
+    except ValueError as err:
+        print(f"analyze: {err}", file=sys.stderr)
+        return 2
+    out = args.out or args.dirs[0] / "analysis"
+    out.mkdir(parents=True, exist_ok=True)
+    plot_curves(runs, args.window, args.metric, out / "learning_curves.png")
+    has_eval = plot_evaluation(runs, out / "evaluation.png")
+    report = write_report(results, runs, args, out, has_eval)
+    (out / "metrics.json").write_text(json.dumps(results, indent=2, default=float))
+    print(report.read_text())
+    print(f"wrote {report}, {out / 'metrics.json'} and figures")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

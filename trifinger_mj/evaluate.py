@@ -1,0 +1,148 @@
+"""python -m trifinger_mj.evaluate RUN_DIR_OR_CHECKPOINT [--episodes 100] [--splits in,ood,protocols] [--video 2]
+
+The deterministic policy of a run, on fixed evaluation seeds shared by every method, for:
+- `in`: the task's training distribution (the last curriculum stage, e.g. Table 1's advanced task);
+- `ood`: the task's out-of-distribution range (assets/spaces.yaml: size_ood, goal_ood, mass_ood);
+- `P0` ... `P11`: CausalWorld's pushing protocols adapted to our variables (`protocols` for all twelve).
+Per split: mean and standard deviation of the last-step fractional success, of its mean over the episode,
+and the success rate. Writes results.json, results.csv and per_episode.csv (and GIFs with --video) to
+RUN_DIR/eval/ or --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from trifinger_mj import interventions as iv
+from trifinger_mj.agent import SAC
+from trifinger_mj.agent.checkpoint import load
+from trifinger_mj.env import TriFingerEnv
+from trifinger_mj.evaluation import run_episodes, summarize
+from trifinger_mj.training import TrainConfig, config_from_dict
+from trifinger_mj.transfer import resolve_source
+
+SPLIT_FIELDS = ("split", "episodes", "fractional_success_mean", "fractional_success_std",
+                "mean_fractional_success_mean", "mean_fractional_success_std", "success_mean", "success_std",
+                "return_mean", "return_std", "iou_mean", "iou_std")
+
+
+def split_distributions(config: TrainConfig, splits: list[str]) -> dict[str, iv.Space]:
+    """Each requested split as a sampling distribution; raises ValueError on an unknown split."""
+    task = config.task
+    known = ["in", "ood", *iv.protocol_names()]
+    expanded = [p for s in splits for p in (iv.protocol_names() if s == "protocols" else [s])]
+    unknown = [s for s in expanded if s not in known]
+    if unknown:
+        raise ValueError(f"unknown split(s) {unknown}; allowed: {known} or 'protocols'")
+    dists = {}
+    for split in expanded:
+        if split == "in":
+            dists[split] = iv.distribution(task.stages[config.curriculum.stages[-1]])
+        elif split == "ood":
+            dists[split] = iv.distribution(task.ood or task.stages[config.curriculum.stages[-1]])
+        else:
+            dists[split] = iv.protocol(split, iv.distribution(task.stages.get("preliminary", "paper_fixed")))
+    return dists
+
+
+def load_policy(source: str | Path, device: str = "cpu") -> tuple[SAC, TrainConfig, Path]:
+    """The agent of a run directory or checkpoint, with the run's config (stored in the checkpoint)."""
+    path = resolve_source(source)
+    data = torch.load(path, map_location="cpu", weights_only=True)
+    record = data.get("extra", {}).get("config") if isinstance(data.get("extra"), dict) else None
+    if not record:
+        raise ValueError(f"{path} holds no run config (it was not written by trifinger_mj.train)")
+    config = config_from_dict(record)
+    env = config.task.make_env(config.curriculum.stages[-1])
+    agent = SAC.for_spaces(env.observation_space, env.action_space, config.agent.__class__(
+        **{**config.agent.to_dict(), "device": device, "cuda_graph": False}))
+    load(path, agent, ("actor",))
+    return agent, config, path
+
+
+def save_gif(frames: list[np.ndarray], path: Path, fps: int = 25) -> None:
+    from PIL import Image
+
+    images = [Image.fromarray(frame) for frame in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+
+
+def record_videos(agent: SAC, config: TrainConfig, dist: iv.Space, episodes: int, out: Path) -> list[Path]:
+    env = TriFingerEnv(**config.task.env, distribution=dist, render_mode="rgb_array", width=240, height=240)
+    paths = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=config.eval.seed + k)
+        frames, done = [env.render()], False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(agent.act(obs, deterministic=True))
+            frames.append(env.render())
+            done = terminated or truncated
+        path = out / f"episode_{k}.gif"
+        save_gif(frames[:: max(1, len(frames) // 125)], path)  # at most ~125 frames
+        paths.append(path)
+    env.close()
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m trifinger_mj.evaluate", description=__doc__.split("\n")[0])
+    parser.add_argument("source", help="a run directory or a checkpoint file")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per split (default 100)")
+    parser.add_argument("--splits", default="in,ood", help="comma-separated: in, ood, P0..P11, protocols")
+    parser.add_argument("--seed", type=int, help="first evaluation seed (default: the run's eval.seed)")
+    parser.add_argument("--out", help="output directory (default: RUN_DIR/eval)")
+    parser.add_argument("--video", type=int, default=0, help="record this many in-distribution episodes as GIFs")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes must be at least 1, got {args.episodes}")
+    torch.set_num_threads(args.threads)
+    try:
+        agent, config, path = load_policy(args.source)
+        dists = split_distributions(config, [s.strip() for s in args.splits.split(",") if s.strip()])
+    except (ValueError, FileNotFoundError) as err:
+        print(f"evaluate: {err}", file=sys.stderr)
+        return 2
+    seed = config.eval.seed if args.seed is None else args.seed
+    out = Path(args.out) if args.out else path.parent.parent / "eval"
+    out.mkdir(parents=True, exist_ok=True)
+
+    results, episode_rows = {}, []
+    print(f"{path}: {config.task.name} task, {args.episodes} episodes per split from seed {seed}")
+    for split, dist in dists.items():
+        env = TriFingerEnv(**config.task.env, distribution=dist)
+        rows = run_episodes(lambda o: agent.act(o, deterministic=True), env, args.episodes, seed,
+                            config.eval.initial_joint_noise)
+        results[split] = summarize(rows)
+        episode_rows += [{"split": split, **row} for row in rows]
+        r = results[split]
+        print(f"  {split:>4}: fractional success {r['fractional_success_mean']:.3f} +- {r['fractional_success_std']:.3f}"
+              f" (episode mean {r['mean_fractional_success_mean']:.3f}), success rate {r['success_mean']:.2f}")
+
+    meta = {"checkpoint": str(path.resolve()), "task": config.task.name, "seed": seed, "episodes": args.episodes,
+            "initial_joint_noise": config.eval.initial_joint_noise, "success_measure": "fractional (AABB over goal volume)"}
+    (out / "results.json").write_text(json.dumps({"meta": meta, "splits": results}, indent=2))
+    with open(out / "results.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, SPLIT_FIELDS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows({"split": s, **r} for s, r in results.items())
+    with open(out / "per_episode.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, list(episode_rows[0]))
+        writer.writeheader()
+        writer.writerows(episode_rows)
+    if args.video:
+        for gif in record_videos(agent, config, dists.get("in", next(iter(dists.values()))), args.video, out):
+            print(f"  video: {gif}")
+    print(f"wrote {out}/results.json, results.csv, per_episode.csv")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,72 @@
+"""Transfer and curriculum metrics on learning curves (Taylor & Stone 2009; Narvekar et al. 2020).
+
+A learning curve is (env steps, value) per episode, the value being return or fractional success. Each
+metric is computed per seed on the curve smoothed by a rolling mean over `window` episodes, then summarised
+across seeds with a bootstrap confidence interval.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def rolling_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the last `window` values at each point (fewer at the start)."""
+    values = np.asarray(values, dtype=float)
+    if window < 1:
+        raise ValueError(f"window={window!r} must be a positive number of episodes")
+    sums = np.cumsum(np.insert(values, 0, 0.0))
+    ends = np.arange(1, values.size + 1)
+    starts = np.maximum(ends - window, 0)
+    return (sums[ends] - sums[starts]) / (ends - starts)
+
+
+def jump_start(values: np.ndarray, window: int) -> float:
+    """Performance at the start of training: the mean of the first `window` episodes."""
+    return float(np.mean(np.asarray(values, dtype=float)[:window]))
+
+
+def asymptotic(values: np.ndarray, window: int) -> float:
+    """Final performance: the mean of the last `window` episodes."""
+    return float(np.mean(np.asarray(values, dtype=float)[-window:]))
+
+
+def time_to_threshold(steps: np.ndarray, values: np.ndarray, threshold: float, window: int) -> float | None:
+    """Env steps until the rolling mean first reaches `threshold`; None if it never does."""
+    smoothed = rolling_mean(values, window)
+    reached = np.nonzero(smoothed >= threshold)[0]
+    return float(np.asarray(steps)[reached[0]]) if reached.size else None
+
+
+def area_under_curve(steps: np.ndarray, values: np.ndarray, window: int, horizon: float | None = None) -> float:
+    """Area under the smoothed curve from step 0 to `horizon` (the last step by default), held piecewise
+    constant between episodes, divided by the horizon: the mean performance over training."""
+    steps = np.asarray(steps, dtype=float)
+    smoothed = rolling_mean(values, window)
+    horizon = steps[-1] if horizon is None else float(horizon)
+    edges = np.clip(np.concatenate([[0.0], steps]), 0.0, horizon)
+    return float(np.sum(np.diff(edges) * smoothed) / horizon)
+
+
+def on_grid(steps: np.ndarray, values: np.ndarray, grid: np.ndarray, window: int) -> np.ndarray:
+    """The smoothed curve at each grid step (the last episode ending at or before it; NaN before the first)."""
+    smoothed = rolling_mean(values, window)
+    index = np.searchsorted(np.asarray(steps), grid, side="right") - 1
+    return np.where(index >= 0, smoothed[np.maximum(index, 0)], np.nan)
+
+
+def bootstrap_ci(samples: np.ndarray, confidence: float = 0.95, resamples: int = 10_000,
+                 seed: int = 0) -> tuple[float, float, float]:
+    """(mean, low, high): the mean and its percentile-bootstrap confidence interval. One sample: no width."""
+    samples = np.asarray(samples, dtype=float)
+    samples = samples[~np.isnan(samples)]
+    if samples.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    mean = float(samples.mean())
+    if samples.size == 1:
+        return mean, mean, mean
+    rng = np.random.default_rng(seed)
+    means = samples[rng.integers(0, samples.size, (resamples, samples.size))].mean(axis=1)
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(means, [tail, 100 - tail])
+    return mean, float(low), float(high)
