@@ -77,3 +77,18 @@ def test_state_dict_round_trip_through_a_weights_only_file(tmp_path):
         assert torch.equal(x, y)
     with pytest.raises(ValueError, match="capacity 8, this buffer 9"):
         ReplayBuffer(9, 3, 2).load_state_dict(buffer.state_dict())
+
+
+def test_single_numpy_transitions_take_the_host_path_and_match_the_general_one():
+    rng = np.random.default_rng(0)
+    fast, general = ReplayBuffer(8, 4, 2, timeout_as_terminal=True), ReplayBuffer(8, 4, 2, timeout_as_terminal=True)
+    for k in range(11):  # wraps around the ring
+        obs, action = rng.random(4, dtype=np.float32), rng.random(2, dtype=np.float32)
+        step = (obs, action, float(k), obs + 1, k % 5 == 0, k % 3 == 0)
+        fast.add(*step)
+        general.add(*(torch.as_tensor(v) if isinstance(v, np.ndarray) else v for v in step))
+    assert (fast.pos, fast.size) == (general.pos, general.size) == (3, 8)
+    for name in ("obs", "actions", "rewards", "next_obs", "dones"):
+        torch.testing.assert_close(getattr(fast, name), getattr(general, name), rtol=0, atol=0)
+    with pytest.raises(ValueError, match=r"actions has shape \[3\]"):
+        fast.add(obs, np.zeros(3, np.float32), 0.0, obs, False, False)

@@ -68,6 +68,12 @@ class Actor(nn.Module):
         action = torch.tanh(pre_tanh) * self.action_scale + self.action_bias
         return action, log_prob
 
+    def explore(self, obs: torch.Tensor) -> torch.Tensor:
+        """The action `sample` would draw (same noise), without its log-probability: for acting."""
+        mean, log_std = self(obs)
+        pre_tanh = torch.addcmul(mean, log_std.exp(), torch.randn_like(mean))
+        return torch.tanh(pre_tanh) * self.action_scale + self.action_bias
+
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         """The squashed mean: the action to evaluate with."""
         mean, _ = self(obs)

@@ -49,6 +49,9 @@ class ReplayBuffer:
             self.generator.manual_seed(seed)
         self.pos = 0  # next slot to write
         self.size = 0  # filled slots
+        # On the CPU, numpy views of the same memory: one env step's transition is written with numpy
+        # indexing, about 10x cheaper than converting six values to tensors.
+        self._host = {name: t.numpy() for name, t in self._arrays().items()} if self.device.type == "cpu" else None
 
     def __len__(self) -> int:
         return self.size
@@ -71,6 +74,9 @@ class ReplayBuffer:
         ``next_obs`` must be the observation the step really reached, also when the episode ended
         (not the first observation of the next episode, which some vector-env autoreset modes return).
         """
+        if self._host is not None and isinstance(obs, np.ndarray) and obs.shape == self.obs.shape[1:]:
+            self._add_one_on_host(obs, action, reward, next_obs, terminated, truncated)
+            return
         done = self._as_rows("terminated", terminated)
         if self.timeout_as_terminal:
             done = torch.maximum(done, self._as_rows("truncated", truncated))
@@ -95,6 +101,19 @@ class ReplayBuffer:
             array[: n - first] = values[first:]
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
+
+    def _add_one_on_host(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+        host, pos = self._host, self.pos
+        if np.shape(action) != host["actions"].shape[1:]:
+            raise ValueError(f"ReplayBuffer.add: actions has shape {list(np.shape(action))}; "
+                             f"expected {list(host['actions'].shape[1:])} for one transition")
+        host["obs"][pos] = obs
+        host["actions"][pos] = action
+        host["rewards"][pos] = reward
+        host["next_obs"][pos] = next_obs
+        host["dones"][pos] = float(terminated or (self.timeout_as_terminal and truncated))
+        self.pos = (pos + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
 
     def sample(self, batch_size: int) -> Batch:
         """Uniform with replacement; the indices are drawn on the buffer's device (no host sync)."""

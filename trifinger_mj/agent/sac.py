@@ -153,12 +153,12 @@ class SAC:
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Actions for one observation [obs_dim] or a batch [n, obs_dim], as float32 numpy."""
-        with torch.no_grad():
+        with torch.inference_mode():  # cheaper than no_grad: this runs once per env step
             obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
             single = obs_t.ndim == 1
             if single:
                 obs_t = obs_t.unsqueeze(0)
-            action = self.actor.deterministic(obs_t) if deterministic else self.actor.sample(obs_t)[0]
+            action = self.actor.deterministic(obs_t) if deterministic else self.actor.explore(obs_t)
             action = action.cpu().numpy()
         return action[0] if single else action
 
