@@ -190,6 +190,8 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
             torch.save(buffer.state_dict(), checkpoints / "replay.pt")
         loop["last_checkpoint"] = loop["env_steps"]
 
+    last_eval: dict[str, float] = {}
+
     def evaluate() -> dict[str, float]:
         rows = run_episodes(lambda o: agent.act(o, deterministic=True), eval_env, config.eval.episodes,
                             config.eval.seed, config.eval.initial_joint_noise)
@@ -200,6 +202,8 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
                     f" +- {result['fractional_success_std']:.3f}, success rate {result['success_mean']:.2f},"
                     f" return {result['return_mean']:.1f} ({config.eval.episodes} episodes, {target_stage})")
         loop["last_eval"] = loop["env_steps"]
+        last_eval.clear()
+        last_eval.update(result)
         return result
 
     recent = deque(maxlen=RECENT_EPISODES)
@@ -278,7 +282,8 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
                     raise SystemExit(EXIT_CODE_PREEMPTED)
                 obs, _ = env.reset()
 
-        final_eval = evaluate()
+        # The end of the last episode may just have been evaluated.
+        final_eval = dict(last_eval) if last_eval and loop["last_eval"] == loop["env_steps"] else evaluate()
         loop["wall_time"] = time.monotonic() - started
         save_checkpoint(latest)
         save_checkpoint(final)
