@@ -12,14 +12,6 @@ CONFIG = SACConfig(device="cpu", hidden_sizes=(32, 32), batch_size=16, buffer_si
 OBS = np.random.default_rng(1).standard_normal((20, 56)).astype(np.float32)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def trained_agent(obs_dim: int = 56, seed: int = 0, updates: int = 3) -> tuple[SAC, ReplayBuffer]:
     torch.manual_seed(seed)
     agent = SAC(obs_dim, 9, CONFIG)

@@ -16,14 +16,6 @@ from trifinger_mj.agent.sac import actor_loss, critic_loss, polyak_update, td_ta
 CPU = SACConfig(device="cpu", hidden_sizes=(32, 32), batch_size=16, buffer_size=1000)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def filled_buffer(obs_dim: int = 5, act_dim: int = 2, n: int = 200, seed: int = 0) -> ReplayBuffer:
     rng = np.random.default_rng(seed)
     buffer = ReplayBuffer(n, obs_dim, act_dim, seed=seed)

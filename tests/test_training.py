@@ -101,6 +101,16 @@ def test_resume_without_replay_refills_before_updating(tmp_path, monkeypatch):
     assert steps == sorted(set(steps)) and steps[-1] == 300
 
 
+def test_resuming_with_other_settings_fails_and_more_steps_extend(tmp_path, monkeypatch):
+    _interrupt_at(monkeypatch, 100)
+    with pytest.raises(SystemExit):
+        train(tiny_config(), tmp_path)
+    monkeypatch.undo()
+    with pytest.raises(ValueError, match=r"other settings \(seed: 0 -> 1\)"):
+        train(tiny_config(seed=1), tmp_path)
+    assert train(tiny_config(total_steps=350), tmp_path)["env_steps"] == 350
+
+
 def _agent_for(task: TaskConfig) -> SAC:
     env = task.make_env("advanced")
     return SAC.for_spaces(env.observation_space, env.action_space, TINY_AGENT)

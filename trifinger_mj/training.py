@@ -106,6 +106,22 @@ def config_from_dict(cfg: Mapping[str, Any]) -> TrainConfig:
     )
 
 
+# Settings a resumed run may change: they do not change what is learned.
+RUNTIME_SETTINGS = ("total_steps", "checkpoint_every", "log_every", "torch_threads", "quiet", "agent.device")
+
+
+def _changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str = "") -> list[str]:
+    changed = []
+    for key in sorted(saved.keys() | current.keys()):
+        name = f"{prefix}{key}"
+        a, b = saved.get(key), current.get(key)
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            changed += _changed_settings(a, b, f"{name}.")
+        elif a != b and name not in RUNTIME_SETTINGS:
+            changed.append(f"{name}: {a!r} -> {b!r}")
+    return changed
+
+
 def config_to_dict(config: TrainConfig) -> dict[str, Any]:
     """The inverse of config_from_dict, as plain containers (stored in every checkpoint)."""
 
@@ -154,6 +170,10 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
     if latest.exists():
         loaded = load(latest, agent, RESUME)
         extra = loaded.extra
+        changed = _changed_settings(extra["config"], config_to_dict(config))
+        if changed:
+            raise ValueError(f"{run_dir} holds a run with other settings ({', '.join(changed)}); "
+                             "resume it with its own settings or train into another out_dir")
         loop.update(extra["loop"])
         curriculum.load_state_dict(extra["curriculum"])
         transfer_info = extra["transfer"]
@@ -161,8 +181,9 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
         env.set_distribution(config.task.stages[curriculum.stage_name])
         env.np_random.bit_generator.state = extra["rng"]["env"]
         replay_path = checkpoints / "replay.pt"
-        if config.save_replay and replay_path.exists():
-            buffer.load_state_dict(torch.load(replay_path, weights_only=True))
+        replay = torch.load(replay_path, weights_only=True) if config.save_replay and replay_path.exists() else None
+        if replay is not None and replay["capacity"] == buffer.capacity:
+            buffer.load_state_dict(replay)
         else:  # refill before updating again, with the current policy
             loop["warmup_until"] = loop["env_steps"] + cfg.learning_starts
         resumed_from = loop["env_steps"]
@@ -181,13 +202,16 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
                          for s in (signal.SIGTERM, signal.SIGINT)}
 
     def save_checkpoint(path: Path) -> None:
+        if config.save_replay:  # first, so that a checkpoint never points past its buffer
+            tmp = checkpoints / "replay.pt.tmp"
+            checkpoints.mkdir(parents=True, exist_ok=True)
+            torch.save(buffer.state_dict(), tmp)
+            tmp.replace(checkpoints / "replay.pt")
         save(path, agent, counters={"env_steps": loop["env_steps"], "episodes": loop["episodes"]}, extra={
             "loop": dict(loop), "curriculum": curriculum.state_dict(), "transfer": transfer_info,
             "rng": {"warmup": warmup_rng.bit_generator.state, "env": env.np_random.bit_generator.state},
             "config": config_to_dict(config), "record": dict(record or {}),
         })
-        if config.save_replay:
-            torch.save(buffer.state_dict(), checkpoints / "replay.pt")
         loop["last_checkpoint"] = loop["env_steps"]
 
     last_eval: dict[str, float] = {}
