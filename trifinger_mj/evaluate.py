@@ -98,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--splits", default="in,ood", help="comma-separated: in, ood, P0..P11, protocols")
     parser.add_argument("--seed", type=int, help="first evaluation seed (default: the run's eval.seed)")
     parser.add_argument("--out", help="output directory (default: RUN_DIR/eval)")
+    parser.add_argument("--joint-noise", type=float, help="start-pose noise in rad (default: the run's eval setting)")
     parser.add_argument("--video", type=int, default=0, help="record this many in-distribution episodes as GIFs")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
@@ -111,15 +112,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"evaluate: {err}", file=sys.stderr)
         return 2
     seed = config.eval.seed if args.seed is None else args.seed
+    noise = config.eval.initial_joint_noise if args.joint_noise is None else args.joint_noise
+    if noise < 0:
+        print(f"evaluate: --joint-noise must be >= 0, got {noise}", file=sys.stderr)
+        return 2
     out = Path(args.out) if args.out else path.parent.parent / "eval"
     out.mkdir(parents=True, exist_ok=True)
 
     results, episode_rows = {}, []
-    print(f"{path}: {config.task.name} task, {args.episodes} episodes per split from seed {seed}")
+    print(f"{path}: {config.task.name} task, {args.episodes} episodes per split from seed {seed}, "
+          f"start-pose noise {noise} rad")
     for split, dist in dists.items():
         env = TriFingerEnv(**config.task.env, distribution=dist)
-        rows = run_episodes(lambda o: agent.act(o, deterministic=True), env, args.episodes, seed,
-                            config.eval.initial_joint_noise)
+        rows = run_episodes(lambda o: agent.act(o, deterministic=True), env, args.episodes, seed, noise)
         results[split] = summarize(rows)
         episode_rows += [{"split": split, **row} for row in rows]
         r = results[split]
@@ -127,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
               f" (episode mean {r['mean_fractional_success_mean']:.3f}), success rate {r['success_mean']:.2f}")
 
     meta = {"checkpoint": str(path.resolve()), "task": config.task.name, "seed": seed, "episodes": args.episodes,
-            "initial_joint_noise": config.eval.initial_joint_noise, "success_measure": "fractional (AABB over goal volume)"}
+            "initial_joint_noise": noise, "success_measure": "fractional (AABB over goal volume)"}
     (out / "results.json").write_text(json.dumps({"meta": meta, "splits": results}, indent=2))
     with open(out / "results.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, SPLIT_FIELDS, extrasaction="ignore")
