@@ -101,6 +101,10 @@ def test_evaluate_errors(tmp_path, capsys):
     train(tiny_config(total_steps=100), run)
     assert evaluate.main([str(run), "--splits", "in,P12"]) == 2
     assert "unknown split(s) ['P12']" in capsys.readouterr().err
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(b"not a checkpoint")
+    assert evaluate.main([str(broken)]) == 2
+    assert "is not a readable checkpoint" in capsys.readouterr().err
     assert evaluate.main([str(run), "--joint-noise", "-0.1"]) == 2
     assert "--joint-noise must be >= 0, got -0.1" in capsys.readouterr().err
     assert evaluate.main([str(run), "--episodes", "1", "--joint-noise", "0.05", "--splits", "in"]) == 0

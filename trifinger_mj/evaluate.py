@@ -22,7 +22,7 @@ import torch
 
 from trifinger_mj import interventions as iv
 from trifinger_mj.agent import SAC
-from trifinger_mj.agent.checkpoint import load
+from trifinger_mj.agent.checkpoint import load, read_extra
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import run_episodes, summarize
 from trifinger_mj.training import TrainConfig, config_from_dict
@@ -55,8 +55,8 @@ def split_distributions(config: TrainConfig, splits: list[str]) -> dict[str, iv.
 def load_policy(source: str | Path, device: str = "cpu") -> tuple[SAC, TrainConfig, Path]:
     """The agent of a run directory or checkpoint, with the run's config (stored in the checkpoint)."""
     path = resolve_source(source)
-    data = torch.load(path, map_location="cpu", weights_only=True)
-    record = data.get("extra", {}).get("config") if isinstance(data.get("extra"), dict) else None
+    extra = read_extra(path)
+    record = extra.get("config") if isinstance(extra, dict) else None
     if not record:
         raise ValueError(f"{path} holds no run config (it was not written by trifinger_mj.train)")
     config = config_from_dict(record)

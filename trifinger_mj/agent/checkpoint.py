@@ -136,6 +136,11 @@ def load(path: str | os.PathLike, agent: SAC, parts: Iterable[str] = WHOLE_MODEL
     return LoadedCheckpoint(parts, data["meta"], dict(saved.get("counters", {})), data["extra"])
 
 
+def read_extra(path: str | os.PathLike) -> object:
+    """What save() got as ``extra`` (e.g. a run's config), without an agent to load into."""
+    return _read(path)["extra"]
+
+
 def _read(path: str | os.PathLike) -> dict:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
