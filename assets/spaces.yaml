@@ -68,6 +68,12 @@ distributions:
     block_mass: 0.15
     goal_position: [0.08, 1.5707963267948966, 0.0375]
 
+  # The preliminary task with the start pose jittered by up to 0.02 rad per joint (the evaluation's noise),
+  # so that a policy learned on it must react to where the fingers are rather than replay one trajectory.
+  paper_fixed_jitter:
+    base: paper_fixed
+    joint_positions: [[-0.02, 0.7653982, -0.8053982], [0.02, 0.8053982, -0.7653982]]
+
   # Task 1, random size (goal tied to the block). Table 1 gives [0.015, 0.095] for both the intermediate
   # and the advanced stage; the text says "sampled independently from 0.035 to 0.095". The intermediate
   # stage is read as cubes ("a fixed size or minor shape variations"), the advanced one as free cuboids.

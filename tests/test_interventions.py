@@ -54,6 +54,9 @@ def test_paper_distributions_match_table1():
     np.testing.assert_allclose([mass.low, mass.high], [[0.05], [0.25]])
     mass = iv.distribution("mass_advanced")["block_mass"]
     np.testing.assert_allclose([mass.low, mass.high], [[0.015], [0.5]])
+    jitter = iv.distribution("paper_fixed_jitter")["joint_positions"]
+    from trifinger_mj.sim import REST_JOINT_POSITIONS
+    np.testing.assert_allclose([jitter.low, jitter.high], [REST_JOINT_POSITIONS - 0.02, REST_JOINT_POSITIONS + 0.02])
     for name in ("size", "goal", "mass"):  # every paper distribution fits the paper space
         iv.check_within(iv.distribution(f"{name}_ood"), iv.space("paper"), name)
 
