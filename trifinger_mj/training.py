@@ -190,7 +190,8 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
     else:
         transfer_info = apply_transfer(agent, config.transfer)
         resumed_from = 0
-    policy_warmup = transfer_info["mode"] != "none" and config.transfer.warmup_with_policy or resumed_from > 0
+    # Uniform warm-up actions only for a fresh agent: a transferred or resumed policy collects its own.
+    policy_warmup = (transfer_info["mode"] != "none" and config.transfer.warmup_with_policy) or resumed_from > 0
 
     log = RunLog(run_dir, config.total_steps, resume_step=resumed_from, quiet=config.quiet)
     if resumed_from:
