@@ -55,6 +55,16 @@ def test_train_writes_logs_and_checkpoints(tmp_path):
     assert train(tiny_config(), tmp_path)["env_steps"] == 300
 
 
+def test_best_evaluated_agent_is_kept(tmp_path):
+    summary = train(tiny_config(eval=EvalConfig(every=50, episodes=1), total_steps=200), tmp_path)
+    evaluations = read_csv(tmp_path / "evaluations.csv")
+    scores = [float(r["fractional_success_mean"]) for r in evaluations]
+    best_step = int(evaluations[int(np.argmax(scores))]["env_step"])  # the first of equal scores
+    assert summary["best_eval"] == {"env_step": best_step, "fractional_success_mean": max(scores)}
+    best = torch.load(tmp_path / "checkpoints" / "best.pt", weights_only=True)
+    assert best["parts"]["counters"]["env_steps"] == best_step
+
+
 def _interrupt_at(monkeypatch, step):
     """Send this process SIGTERM when the progress line for `step` is printed."""
     original = RunLog.progress

@@ -2,7 +2,7 @@
 
 `train(config, run_dir)` is all there is. It resumes by itself from `run_dir/checkpoints/latest.pt` (so a
 SLURM requeue that reruns the same command continues), writes a checkpoint every `checkpoint_every` env
-steps and on SIGTERM or SIGINT, and stops with a clear message on a non-finite loss or a physics blow-up,
+steps and on SIGTERM or SIGINT, keeps the best-evaluated agent in `checkpoints/best.pt`, and stops with a clear message on a non-finite loss or a physics blow-up,
 keeping the last good checkpoint. Checkpoints are written between episodes, so a resumed run starts a
 fresh episode with the environment's random stream where it was.
 """
@@ -143,7 +143,7 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
     """
     run_dir = Path(run_dir)
     checkpoints = run_dir / "checkpoints"
-    latest, final = checkpoints / "latest.pt", checkpoints / "final.pt"
+    latest, final, best = checkpoints / "latest.pt", checkpoints / "final.pt", checkpoints / "best.pt"
     summary_path = run_dir / "summary.json"
     if final.exists() and summary_path.exists():
         summary = json.loads(summary_path.read_text())
@@ -164,7 +164,8 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
                           cfg.timeout_as_terminal, seed=config.seed)
     warmup_rng = np.random.default_rng(config.seed)
     loop = {"env_steps": 0, "episodes": 0, "update_credit": 0.0, "warmup_until": cfg.learning_starts,
-            "last_eval": 0, "last_checkpoint": 0, "wall_time": 0.0}
+            "last_eval": 0, "last_checkpoint": 0, "wall_time": 0.0,
+            "best_eval": -1.0, "best_eval_step": 0}
     env.reset(seed=config.seed)
 
     if latest.exists():
@@ -202,8 +203,8 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
     previous_handlers = {s: signal.signal(s, lambda signum, _: stop_signal.append(signum))
                          for s in (signal.SIGTERM, signal.SIGINT)}
 
-    def save_checkpoint(path: Path) -> None:
-        if config.save_replay:  # first, so that a checkpoint never points past its buffer
+    def save_checkpoint(path: Path, resume_point: bool = True) -> None:
+        if config.save_replay and resume_point:  # first, so that a checkpoint never points past its buffer
             tmp = checkpoints / "replay.pt.tmp"
             checkpoints.mkdir(parents=True, exist_ok=True)
             torch.save(buffer.state_dict(), tmp)
@@ -213,7 +214,8 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
             "rng": {"warmup": warmup_rng.bit_generator.state, "env": env.np_random.bit_generator.state},
             "config": config_to_dict(config), "record": dict(record or {}),
         })
-        loop["last_checkpoint"] = loop["env_steps"]
+        if resume_point:
+            loop["last_checkpoint"] = loop["env_steps"]
 
     last_eval: dict[str, float] = {}
 
@@ -227,6 +229,10 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
                     f" +- {result['fractional_success_std']:.3f}, success rate {result['success_mean']:.2f},"
                     f" return {result['return_mean']:.1f} ({config.eval.episodes} episodes, {target_stage})")
         loop["last_eval"] = loop["env_steps"]
+        # Deterministic evaluations swing between consecutive checkpoints; keep the best one for evaluate.
+        if result["fractional_success_mean"] > loop["best_eval"]:
+            loop["best_eval"], loop["best_eval_step"] = result["fractional_success_mean"], loop["env_steps"]
+            save_checkpoint(best, resume_point=False)
         last_eval.clear()
         last_eval.update(result)
         return result
@@ -314,7 +320,8 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
         save_checkpoint(final)
         summary = {"env_steps": loop["env_steps"], "episodes": loop["episodes"], "updates": agent.num_updates,
                    "wall_time_s": loop["wall_time"], "stage_switches": curriculum.switches,
-                   "transfer": transfer_info, "final_eval": final_eval}
+                   "transfer": transfer_info, "final_eval": final_eval,
+                   "best_eval": {"env_step": loop["best_eval_step"], "fractional_success_mean": loop["best_eval"]}}
         summary_path.write_text(json.dumps(summary, indent=2))
         log.message(f"finished {loop['env_steps']:,} env steps in {loop['wall_time'] / 60:.1f} min; {run_dir}")
         return summary

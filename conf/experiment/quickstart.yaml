@@ -1,9 +1,11 @@
 # @package _global_
 # The preliminary task (Table 1: fixed block, fixed goal) from scratch on a laptop CPU.
 # python -m trifinger_mj.train +experiment=quickstart
-# 5 s episodes (125 steps at 25 Hz) instead of 10 s: measured to reach a rolling training fractional
-# success of 0.9 in about 280 k env steps and 20 minutes, where 10 s episodes reached 0.63 in 45 minutes
-# (docs/learning.md). Everything else is the paper's task.
+# Two changes to the training set-up, none to the task (docs/learning.md):
+# - 5 s episodes (125 steps at 25 Hz) instead of 10 s: measured to learn about twice as fast;
+# - training starts jittered by up to 0.02 rad per joint (paper_fixed_jitter): a policy trained on the one
+#   fixed start learns one open-loop trajectory and fails under the evaluation's 0.02 rad start noise.
+# Evaluation is the paper's fixed task, with the fixed task's start-pose noise (task.eval_joint_noise).
 defaults:
   - override /task: fixed
   - override /curriculum: none
@@ -12,8 +14,10 @@ defaults:
 task:
   env:
     episode_seconds: 5.0
-total_steps: 400000
-checkpoint_every: 25000
+  stages:
+    advanced: paper_fixed_jitter
+total_steps: 800000
+checkpoint_every: 20000
 eval:
-  every: 25000
-  episodes: 20
+  every: 20000
+  episodes: 30
