@@ -74,6 +74,15 @@ def test_task_stages_follow_table1():
     assert composed(["task=grasp"]).task.env["task"] == "grasp"
 
 
+def test_small_presets_keep_each_tasks_stages():
+    # The quickstart trains on jittered starts; that must not leak into presets for other tasks.
+    assert composed(["+experiment=quickstart"]).task.stages["advanced"] == "paper_fixed_jitter"
+    assert composed(["+experiment=small/baseline", "task=size"]).task.stages["advanced"] == "size_advanced"
+    finetune = composed(["+experiment=small/finetune", "transfer.source=runs/somewhere"])
+    assert finetune.task.stages["advanced"] == "goal_advanced" and finetune.task.env["episode_seconds"] == 5.0
+    assert composed(["+experiment=small/pretrain_grasp"]).task.stages["advanced"] == "paper_fixed"
+
+
 def run_cli(args, cwd, check=True):
     result = subprocess.run([sys.executable, "-m", "trifinger_mj.train", *args], cwd=cwd, capture_output=True,
                             text=True, timeout=300)

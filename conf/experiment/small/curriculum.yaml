@@ -3,4 +3,4 @@ defaults:
   - /experiment/small/baseline
   - override /curriculum: two_stage
 curriculum:
-  switch_at: [120000]
+  switch_at: [40000]

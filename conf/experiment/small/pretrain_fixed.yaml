@@ -1,12 +1,5 @@
 # @package _global_
-# The paper's comparisons at a scale this 2-core CPU finishes: 25 Hz control, CPU-fast SAC.
+# Within-task pre-training at CPU scale: the quickstart run (fixed task, 5 s episodes, jittered starts,
+# CPU-fast SAC). Its run directory, or its checkpoints/best.pt, is the transfer.source of small/finetune.
 defaults:
-  - override /task: fixed
-  - override /curriculum: none
-  - override /transfer: none
-  - override /agent: cpu_fast
-total_steps: 300000
-checkpoint_every: 25000
-eval:
-  every: 25000
-  episodes: 20
+  - /experiment/quickstart
