@@ -55,6 +55,22 @@ def test_metrics_against_the_baseline(sweep):
     assert counted["transfer=whole"]["time_to_threshold"][0] == whole["time_to_threshold"][0] + 2000
 
 
+def test_learning_speed_reads_training_and_evaluation_curves(sweep):
+    run_dir = sweep / "transfer=none" / "seed=0"  # values 0.8 * ramp, episode k ends at step 100 (k + 1), k s
+    with open(run_dir / "evaluations.csv", "w", newline="") as f:
+        f.write("env_step,fractional_success_mean\n3000,0.2\n6000,0.6\n9000,0.5\n")
+    run = analyze.find_runs([run_dir], "fractional_success")[0]
+    speed = analyze.learning_speed(run, [0.5, 0.9], window=1)
+    first = int(np.argmax(0.8 * np.linspace(0, 1, 100) >= 0.5))  # with a window of 1, the raw curve
+    assert speed[0.5]["train_steps"] == 100 * (first + 1) and speed[0.5]["train_minutes"] == pytest.approx(first / 60)
+    assert speed[0.5]["eval_steps"] == 6000 and speed[0.5]["eval_minutes"] == pytest.approx(59 / 60)
+    assert speed[0.9] == {"train_steps": None, "train_minutes": None, "eval_steps": None, "eval_minutes": None}
+    assert analyze.main([str(run_dir), "--levels", "0.5,0.9", "--window", "1"]) == 0
+    assert "| transfer=none seed 0 |" in (run_dir / "analysis" / "report.md").read_text()
+    with pytest.raises(SystemExit):
+        analyze.main([str(run_dir), "--levels", "half"])
+
+
 def test_target_stage_only_drops_earlier_stages(sweep):
     runs = analyze.find_runs([sweep / "curriculum=two_stage"], "fractional_success", target_stage_only=True)
     assert all(r.steps[0] == 100.0 and len(r.steps) == 50 for r in runs)

@@ -3,7 +3,8 @@
 Groups runs by condition (a sweep's `<condition>/seed=<k>` folders, or each run on its own), computes per
 seed the jump start, time to threshold, asymptotic performance, area under the curve and transfer ratio
 against the baseline condition, summarises them across seeds with bootstrap 95 % confidence intervals,
-and writes report.md with the table, learning curves (mean and confidence band, stage-switch markers)
+and writes report.md with the table, learning curves (mean and confidence band, stage-switch markers),
+per run the env steps and wall time to each of `--levels` (training curve and deterministic evaluations)
 and, where `python -m trifinger_mj.evaluate` was run, bars of in- and out-of-distribution success.
 """
 
@@ -33,8 +34,10 @@ class Run:
     steps: np.ndarray
     values: np.ndarray
     stages: np.ndarray
+    wall_times: np.ndarray  # seconds since the run started, at each episode's end
     summary: dict = field(default_factory=dict)
     evaluation: dict = field(default_factory=dict)
+    eval_curve: list[tuple[int, float]] = field(default_factory=list)  # (env step, evaluated value) in training
 
     @property
     def source_steps(self) -> int:
@@ -62,13 +65,20 @@ def find_runs(paths: list[Path], metric: str, target_stage_only: bool = False) -
             steps = np.array([int(r["env_step"]) for r in rows], dtype=float)
             values = np.array([float(r[metric]) for r in rows])
             stages = np.array([int(r["stage"]) for r in rows])
+            wall_times = np.array([float(r["wall_time"]) for r in rows])
             if target_stage_only:  # drop earlier curriculum stages and count steps from the final stage's start
                 first = int(np.argmax(stages == stages.max()))
                 start = steps[first - 1] if first else 0.0  # where the previous stage's last episode ended
                 steps, values, stages = steps[first:] - start, values[first:], stages[first:]
+                wall_times = wall_times[first:]
             summary = _read_json(run_dir / "summary.json")
             evaluation = _read_json(run_dir / "eval" / "results.json").get("splits", {})
-            runs.append(Run(run_dir, condition, seed, steps, values, stages, summary, evaluation))
+            eval_curve = []
+            if metric != "return" and (run_dir / "evaluations.csv").exists():
+                with open(run_dir / "evaluations.csv", newline="") as f:
+                    eval_curve = [(int(r["env_step"]), float(r[f"{metric}_mean"])) for r in csv.DictReader(f)]
+            runs.append(Run(run_dir, condition, seed, steps, values, stages, wall_times, summary, evaluation,
+                            eval_curve))
     return runs
 
 
@@ -117,6 +127,25 @@ def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float
             "per_seed": seeds,
         }
     return results
+
+
+def learning_speed(run: Run, levels: list[float], window: int) -> dict[float, dict[str, float | None]]:
+    """Per level: env steps and wall time until the rolling training curve, and until a deterministic
+    evaluation during training, first reached it (None where it never did)."""
+    smoothed = metrics.rolling_mean(run.values, window)
+    speed = {}
+    for level in levels:
+        row: dict[str, float | None] = {"train_steps": None, "train_minutes": None,
+                                        "eval_steps": None, "eval_minutes": None}
+        reached = np.nonzero(smoothed >= level)[0]
+        if reached.size:
+            row["train_steps"], row["train_minutes"] = float(run.steps[reached[0]]), run.wall_times[reached[0]] / 60
+        evaluated = [step for step, value in run.eval_curve if value >= level]
+        if evaluated:  # evaluations run at an episode's end, whose wall time episodes.csv has
+            index = min(int(np.searchsorted(run.steps, evaluated[0])), len(run.steps) - 1)
+            row["eval_steps"], row["eval_minutes"] = float(evaluated[0]), run.wall_times[index] / 60
+        speed[level] = row
+    return speed
 
 
 def _ci(value: tuple[float, float, float], digits: int = 3) -> str:
@@ -213,6 +242,22 @@ def write_report(results: dict, runs: list[Run], args: argparse.Namespace, out: 
             f"{_ci(r['transfer_ratio'])} |"
         )
     lines += ["", "![learning curves](learning_curves.png)", ""]
+    levels = args.levels
+    lines += ["## Learning speed per run", "",
+              "Env steps and wall time until the rolling training curve (train) and a deterministic evaluation",
+              f"during training (eval) first reached each level of `{args.metric}`; '-' where it never did.", "",
+              "| run | " + " | ".join(f"{v:g}: train | {v:g}: eval" for v in levels) + " |",
+              "|---|" + "---|---|" * len(levels)]
+
+    def cell(steps: float | None, minutes: float | None) -> str:
+        return "-" if steps is None else f"{steps / 1000:.0f} k, {minutes:.1f} min"
+
+    for run in sorted(runs, key=lambda r: (r.condition, r.seed)):
+        speed = learning_speed(run, levels, args.window)
+        cells = [f"{cell(speed[v]['train_steps'], speed[v]['train_minutes'])} | "
+                 f"{cell(speed[v]['eval_steps'], speed[v]['eval_minutes'])}" for v in levels]
+        lines.append(f"| {run.condition} seed {run.seed} | " + " | ".join(cells) + " |")
+    lines.append("")
     if has_eval:
         lines += ["## Evaluation (deterministic policy, fixed seeds)", "",
                   "| condition | split | fractional success | success rate | seeds |", "|---|---|---|---|---|"]
@@ -229,12 +274,23 @@ def write_report(results: dict, runs: list[Run], args: argparse.Namespace, out: 
     return path
 
 
+def _levels(text: str) -> list[float]:
+    try:
+        levels = [float(v) for v in text.split(",")]
+    except ValueError:
+        levels = []
+    if not levels or not all(0.0 <= v <= 1.0 for v in levels):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of levels in [0, 1], e.g. 0.5,0.8,0.9")
+    return levels
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m trifinger_mj.analyze", description=__doc__.split("\n")[0])
     parser.add_argument("dirs", nargs="+", type=Path, help="run directories or a sweep directory")
     parser.add_argument("--baseline", help="the condition the others are compared with (e.g. the from-scratch runs)")
     parser.add_argument("--metric", default="fractional_success", choices=METRICS)
     parser.add_argument("--threshold", type=float, default=0.5, help="for time to threshold (default 0.5)")
+    parser.add_argument("--levels", type=_levels, default="0.5,0.8,0.9", help="levels for the per-run learning speed table")
     parser.add_argument("--window", type=int, default=20, help="episodes in the rolling mean (default 20)")
     parser.add_argument("--count-source-steps", action="store_true", help="add pre-training steps to time to threshold")
     parser.add_argument("--target-stage-only", action="store_true", help="drop earlier curriculum stages")
