@@ -104,6 +104,10 @@ def test_evaluate_and_analyze_a_tiny_real_run(tmp_path, capsys):
     assert evaluate.main([str(run), "--episodes", "2", "--splits", "in", "--out", str(tmp_path / "again")]) == 0
     again = json.loads((tmp_path / "again" / "results.json").read_text())
     assert again["splits"]["in"] == results["splits"]["in"]
+    # Another checkpoint's evaluation goes beside the final one, not over it.
+    assert evaluate.main([str(run / "checkpoints" / "best.pt"), "--episodes", "1", "--splits", "in"]) == 0
+    assert json.loads((run / "eval_best" / "results.json").read_text())["splits"]["in"]["episodes"] == 1
+    assert json.loads((run / "eval" / "results.json").read_text()) == results
     assert analyze.main([str(tmp_path / "sweep"), "--metric", "return", "--baseline", "task=goal"]) == 0
     out = tmp_path / "sweep" / "analysis"
     assert (out / "learning_curves.png").exists() and (out / "evaluation.png").exists()

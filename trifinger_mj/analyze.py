@@ -1,4 +1,5 @@
-"""python -m trifinger_mj.analyze DIR [DIR ...] [--baseline CONDITION] [--metric fractional_success] [--out DIR]
+"""python -m trifinger_mj.analyze DIR [DIR ...] [--baseline CONDITION] [--metric fractional_success] [--threshold 0.5]
+    [--levels 0.5,0.8,0.9] [--window 20] [--count-source-steps] [--target-stage-only] [--out DIR]
 
 Groups runs by condition (a sweep's `<condition>/seed=<k>` folders, or each run on its own), computes per
 seed the jump start, time to threshold, asymptotic performance, area under the curve and transfer ratio

@@ -6,7 +6,8 @@ The deterministic policy of a run, on fixed evaluation seeds shared by every met
 - `P0` ... `P11`: CausalWorld's pushing protocols adapted to our variables (`protocols` for all twelve).
 Per split: mean and standard deviation of the last-step fractional success, of its mean over the episode,
 and the success rate. Writes results.json, results.csv and per_episode.csv (and GIFs with --video) to
-RUN_DIR/eval/ or --out.
+RUN_DIR/eval/ (the run's final or latest checkpoint, which analyze reads), RUN_DIR/eval_<name>/ for any
+other checkpoint such as checkpoints/best.pt, or --out.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from trifinger_mj.agent.checkpoint import load, read_extra
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import run_episodes, summarize
 from trifinger_mj.training import TrainConfig, config_from_dict
-from trifinger_mj.transfer import resolve_source
+from trifinger_mj.transfer import CHECKPOINT_NAMES, resolve_source
 
 SPLIT_FIELDS = ("split", "episodes", "fractional_success_mean", "fractional_success_std",
                 "mean_fractional_success_mean", "mean_fractional_success_std", "success_mean", "success_std",
@@ -116,7 +117,10 @@ def main(argv: list[str] | None = None) -> int:
     if noise < 0:
         print(f"evaluate: --joint-noise must be >= 0, got {noise}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else path.parent.parent / "eval"
+    if args.out:
+        out = Path(args.out)
+    else:  # another checkpoint's results must not replace the final ones, which analyze reads
+        out = path.parent.parent / ("eval" if path.name in CHECKPOINT_NAMES else f"eval_{path.stem}")
     out.mkdir(parents=True, exist_ok=True)
 
     results, episode_rows = {}, []
