@@ -1,20 +1,19 @@
-"""python -m trifinger_mj.bench {env,sac} [options]"""
+"""python -m trifinger_mj.bench {env,sac,train} [options]"""
 
 from __future__ import annotations
 
+import importlib
 import sys
 
-USAGE = "usage: python -m trifinger_mj.bench {env,sac} [--help] [options]"
+USAGE = "usage: python -m trifinger_mj.bench {env,sac,train} [--help] [options]"
+BENCHMARKS = ("env", "sac", "train")
 
 
 def main(argv: list[str]) -> int:
-    if not argv or argv[0] not in ("env", "sac"):
+    if not argv or argv[0] not in BENCHMARKS:
         print(USAGE, file=sys.stderr)
         return 2
-    if argv[0] == "env":
-        from trifinger_mj.bench import env as bench
-    else:
-        from trifinger_mj.bench import sac as bench
+    bench = importlib.import_module(f"trifinger_mj.bench.{argv[0]}")
     return bench.main(argv[1:]) or 0
 
 
