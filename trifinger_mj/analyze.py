@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import re
 import sys
 from dataclasses import dataclass, field
@@ -280,8 +281,9 @@ def _levels(text: str) -> list[float]:
         levels = [float(v) for v in text.split(",")]
     except ValueError:
         levels = []
-    if not levels or not all(0.0 <= v <= 1.0 for v in levels):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of levels in [0, 1], e.g. 0.5,0.8,0.9")
+    if not levels or not all(math.isfinite(v) for v in levels):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers, e.g. 0.5,0.8,0.9 "
+                                         "(or returns, with --metric return)")
     return levels
 
 
