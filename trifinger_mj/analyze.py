@@ -39,7 +39,7 @@ class Run:
     wall_times: np.ndarray  # seconds since the run started, at each episode's end
     summary: dict = field(default_factory=dict)
     evaluation: dict = field(default_factory=dict)
-    eval_curve: list[tuple[int, float]] = field(default_factory=list)  # (env step, evaluated value) in training
+    eval_curve: list[tuple[float, float]] = field(default_factory=list)  # (env step, evaluated value) in training
 
     @property
     def source_steps(self) -> int:
@@ -67,7 +67,8 @@ def find_runs(paths: list[Path], metric: str, target_stage_only: bool = False) -
             steps = np.array([int(r["env_step"]) for r in rows], dtype=float)
             values = np.array([float(r[metric]) for r in rows])
             stages = np.array([int(r["stage"]) for r in rows])
-            wall_times = np.array([float(r["wall_time"]) for r in rows])
+            wall_times = np.array([float(r["wall_time"]) for r in rows])  # since the run started
+            start = 0.0
             if target_stage_only:  # drop earlier curriculum stages and count steps from the final stage's start
                 first = int(np.argmax(stages == stages.max()))
                 start = steps[first - 1] if first else 0.0  # where the previous stage's last episode ended
@@ -76,9 +77,10 @@ def find_runs(paths: list[Path], metric: str, target_stage_only: bool = False) -
             summary = _read_json(run_dir / "summary.json")
             evaluation = _read_json(run_dir / "eval" / "results.json").get("splits", {})
             eval_curve = []
-            if metric != "return" and (run_dir / "evaluations.csv").exists():
+            if (run_dir / "evaluations.csv").exists():
                 with open(run_dir / "evaluations.csv", newline="") as f:
-                    eval_curve = [(int(r["env_step"]), float(r[f"{metric}_mean"])) for r in csv.DictReader(f)]
+                    eval_curve = [(int(r["env_step"]) - start, float(r[f"{metric}_mean"]))
+                                  for r in csv.DictReader(f) if int(r["env_step"]) > start]
             runs.append(Run(run_dir, condition, seed, steps, values, stages, wall_times, summary, evaluation,
                             eval_curve))
     return runs

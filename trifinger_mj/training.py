@@ -3,8 +3,9 @@
 `train(config, run_dir)` is all there is. It resumes by itself from `run_dir/checkpoints/latest.pt` (so a
 SLURM requeue that reruns the same command continues), writes a checkpoint every `checkpoint_every` env
 steps and on SIGTERM or SIGINT, keeps the best-evaluated agent in `checkpoints/best.pt`, and stops with a
-clear message on a non-finite loss or a physics blow-up, keeping the last good checkpoint. Checkpoints are written between episodes, so a resumed run starts a
-fresh episode with the environment's random stream where it was.
+clear message on a non-finite loss or a physics blow-up, keeping the last good checkpoint. Checkpoints are
+written between episodes, so a resumed run starts a fresh episode with the environment's random stream
+where it was.
 """
 
 from __future__ import annotations
