@@ -37,6 +37,15 @@ def test_profile_of_a_tiny_run_covers_the_parts_and_restores_them():
     assert 0 < sum(timer.seconds.values()) <= wall
 
 
+def test_main_scales_evaluation_work_to_the_shorter_run(monkeypatch, capsys):
+    seen = []
+    monkeypatch.setattr(bench, "profile", lambda config: (seen.append(config), (1.0, bench.PartTimer()))[1])
+    assert bench.main(["--steps", "8000", "+experiment=quickstart"]) == 0  # 40 evaluations of 30 in 800 k
+    assert seen[0].eval.episodes == 12 and seen[0].eval.every == 0 and seen[0].total_steps == 8000
+    assert bench.main(["--steps", "8000", "+experiment=quickstart", "eval.every=0"]) == 0  # one at the end
+    assert seen[1].eval.episodes == 1
+
+
 def test_compose_applies_overrides_and_rejects_short_runs(capsys):
     config = bench.compose(["+experiment=quickstart", "seed=3"])
     assert config.seed == 3 and config.task.stages["advanced"] == "paper_fixed_jitter"

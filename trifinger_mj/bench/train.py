@@ -26,10 +26,7 @@ from trifinger_mj.run_log import CsvLog, RunLog
 
 # (owner, attribute, part). Evaluation is timed as a whole: the act and step calls inside it are its own.
 PARTS = [
-    (TriFingerEnv, "__init__", "setup (once)"),
-    (SAC, "__init__", "setup (once)"),
-    (ReplayBuffer, "__init__", "setup (once)"),
-    (RunLog, "__init__", "setup (once)"),
+    *((owner, "__init__", "setup (once)") for owner in (TriFingerEnv, SAC, ReplayBuffer, RunLog)),
     (SAC, "update", "SAC update"),
     (ReplayBuffer, "sample", "replay sample"),
     (SAC, "act", "acting"),
@@ -119,7 +116,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     config = compose(args.overrides)
     # The same evaluation and checkpoint work per env step as the full run, on the shorter run.
     scale = args.steps / config.total_steps
-    evals = max(1, round(config.total_steps / max(config.eval.every, 1)))
+    # eval.every=0 evaluates once, at the end.
+    evals = max(1, round(config.total_steps / config.eval.every)) if config.eval.every else 1
     eval_episodes = max(1, round(config.eval.episodes * evals * scale))
     config = dataclasses.replace(
         config, total_steps=args.steps, torch_threads=args.threads, quiet=True,
