@@ -199,9 +199,31 @@ def test_metrics_average_since_the_last_call_then_reset():
     for _ in range(4):
         agent.update(buffer.sample(16))
     metrics = agent.metrics()
-    assert set(metrics) == {"critic_loss", "actor_loss", "alpha_loss", "alpha", "q_mean", "entropy", "updates"}
+    assert set(metrics) == {"critic_loss", "actor_loss", "alpha_loss", "alpha", "q_mean", "entropy", "updates", "lr"}
     assert metrics["updates"] == 4.0 and all(math.isfinite(v) for v in metrics.values())
-    assert agent.metrics() == {"updates": 4.0}
+    assert agent.metrics() == {"updates": 4.0, "lr": CPU.lr}
+
+
+def test_learning_rate_schedule_is_constant_or_linear():
+    assert SACConfig(lr=1e-3).learning_rate(0.7) == 1e-3
+    linear = SACConfig(lr=1e-3, lr_final=1e-4)
+    assert [linear.learning_rate(p) for p in (0.0, 1.0)] == [1e-3, 1e-4]
+    assert linear.learning_rate(0.5) == pytest.approx(5.5e-4)
+    assert linear.learning_rate(-1.0) == 1e-3 and linear.learning_rate(2.0) == 1e-4  # clamped to the run
+
+
+def test_set_learning_rate_reaches_every_optimizer():
+    agent = SAC(5, 2, CPU)
+    agent.set_learning_rate(2e-5)
+    groups = [g for o in (agent.actor_optimizer, agent.critic_optimizer, agent.alpha_optimizer) for g in o.param_groups]
+    assert [g["lr"] for g in groups] == [2e-5] * 3 and agent.metrics()["lr"] == 2e-5
+
+
+def test_lr_final_is_validated():
+    with pytest.raises(ValueError, match=r"SACConfig\.lr_final=0\.0.*positive"):
+        SACConfig(lr_final=0.0)
+    with pytest.raises(ValueError, match=r"SACConfig\.lr_final=0\.0001.*cuda_graph"):
+        SACConfig(lr_final=1e-4, cuda_graph=True)
 
 
 def test_act_returns_numpy_actions_in_the_box():

@@ -263,6 +263,8 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
 
             if step >= loop["warmup_until"] and len(buffer) >= cfg.batch_size:
                 loop["update_credit"] += cfg.updates_per_step
+                if cfg.lr_final is not None:
+                    agent.set_learning_rate(cfg.learning_rate(step / config.total_steps))
                 while loop["update_credit"] >= 1.0:
                     agent.update(buffer.sample(cfg.batch_size))
                     loop["update_credit"] -= 1.0

@@ -3,6 +3,7 @@ name: causalworld
 gamma: 0.95
 tau: 0.001
 lr: 0.0001
+lr_final: null      # a number: lr falls linearly to it over the run
 batch_size: 256
 buffer_size: 1000000
 hidden_sizes: [256, 256]

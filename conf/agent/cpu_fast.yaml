@@ -3,6 +3,7 @@ name: cpu_fast
 gamma: 0.99
 tau: 0.005
 lr: 0.0003
+lr_final: null      # a number: lr falls linearly to it over the run
 batch_size: 128
 buffer_size: 1000000
 hidden_sizes: [128, 128]

@@ -17,6 +17,7 @@ class SACConfig:
     gamma: float = 0.99
     tau: float = 0.005  # Polyak step: target <- (1 - tau) target + tau online
     lr: float = 3e-4  # one learning rate for actor, critic and temperature, as in CausalWorld and SB3
+    lr_final: float | None = None  # None: lr throughout; else lr falls linearly to lr_final over the run
     batch_size: int = 256
     buffer_size: int = 1_000_000
     hidden_sizes: tuple[int, ...] = (256, 256)
@@ -37,6 +38,7 @@ class SACConfig:
             ("gamma", lambda v: _number(v) and 0.0 <= v < 1.0, "a number with 0 <= gamma < 1"),
             ("tau", lambda v: _number(v) and 0.0 < v <= 1.0, "a number with 0 < tau <= 1"),
             ("lr", lambda v: _number(v) and 0.0 < v < math.inf, "a positive finite number"),
+            ("lr_final", lambda v: v is None or (_number(v) and 0.0 < v < math.inf), "None or a positive finite number"),
             ("batch_size", _positive_int, "a positive integer"),
             ("buffer_size", _positive_int, "a positive integer"),
             ("batch_size", lambda v: v <= self.buffer_size, f"at most buffer_size ({self.buffer_size})"),
@@ -57,11 +59,20 @@ class SACConfig:
                 "'auto', 'cpu', 'cuda' or 'cuda:N'",
             ),
             ("cuda_graph", lambda v: isinstance(v, bool), "True or False"),
+            # A captured graph replays the learning rate it was captured with.
+            ("lr_final", lambda v: v is None or not self.cuda_graph, "None when cuda_graph=True"),
         ]
         for name, ok, allowed in rules:
             value = getattr(self, name)
             if not ok(value):
                 raise ValueError(f"SACConfig.{name}={value!r} is invalid: it must be {allowed}")
+
+    def learning_rate(self, progress: float) -> float:
+        """The learning rate at ``progress`` (0 at the run's first env step, 1 at its last)."""
+        if self.lr_final is None:
+            return self.lr
+        progress = min(max(progress, 0.0), 1.0)
+        return (1.0 - progress) * self.lr + progress * self.lr_final  # exact at both ends
 
     def to_dict(self) -> dict:
         """Plain types only (lists, not tuples), for checkpoints and logs."""

@@ -162,6 +162,12 @@ class SAC:
             action = action.cpu().numpy()
         return action[0] if single else action
 
+    def set_learning_rate(self, lr: float) -> None:
+        """Set the learning rate of all three optimizers (the train loop follows SACConfig.learning_rate)."""
+        for optimizer in (self.actor_optimizer, self.critic_optimizer, self.alpha_optimizer):
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+
     def update(self, batch: Batch) -> None:
         """One gradient step on every network; with ``cuda_graph`` a replay of the captured step."""
         if self.config.cuda_graph:
@@ -234,10 +240,11 @@ class SAC:
         self._eager_updates_since_reset = 0
 
     def metrics(self) -> dict[str, float]:
-        """Means over the updates since the last call (one host sync), plus the update count."""
+        """Means over the updates since the last call (one host sync), the update count and learning rate."""
+        counters = {"updates": float(self.num_updates), "lr": float(self.critic_optimizer.param_groups[0]["lr"])}
         if self._metric_count == 0:
-            return {"updates": float(self.num_updates)}
+            return counters
         means = (self._metric_sums / self._metric_count).tolist()
         self._metric_sums.zero_()
         self._metric_count = 0
-        return {**dict(zip(METRIC_NAMES, means)), "updates": float(self.num_updates)}
+        return {**dict(zip(METRIC_NAMES, means)), **counters}
