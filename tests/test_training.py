@@ -58,8 +58,8 @@ def test_train_writes_logs_and_checkpoints(tmp_path):
 def test_learning_rate_follows_its_schedule_over_the_run(tmp_path):
     agent = SACConfig(**{**TINY_AGENT.to_dict(), "lr": 1e-3, "lr_final": 1e-4})
     train(tiny_config(agent=agent), tmp_path)
-    optimizers = torch.load(tmp_path / "checkpoints" / "final.pt", weights_only=True)["parts"]
-    lrs = [optimizers[name]["param_groups"][0]["lr"] for name in ("actor_optimizer", "critic_optimizer", "alpha_optimizer")]
+    parts = torch.load(tmp_path / "checkpoints" / "final.pt", weights_only=True)["parts"]
+    lrs = [parts[name]["param_groups"][0]["lr"] for name in ("actor_optimizer", "critic_optimizer", "alpha_optimizer")]
     assert lrs == [pytest.approx(1e-4)] * 3  # the last update ran at progress 1
 
 

@@ -5,8 +5,9 @@
 Runs `trifinger_mj.train`'s loop on a composed config (default `+experiment=quickstart`, with its evaluation
 and checkpoint rates scaled to the shorter run) and times each part with a wrapper around the functions that
 do it. The first `agent.learning_starts` steps take uniform actions and no updates, a larger share of a
-short run than of a long one; the default 20,000 steps keep that to 5 %. Each part's time is its own: evaluation includes the acting and simulation it does, and nothing is
-counted twice. "other" is the loop itself (bookkeeping, rolling statistics), the difference to the wall time.
+short run than of a long one; the default 20,000 steps keep that to 5 %. Each part's time is its own:
+evaluation includes the acting and simulation it does, and nothing is counted twice. "other" is the loop
+itself (bookkeeping, rolling statistics), the difference to the wall time.
 """
 
 from __future__ import annotations
