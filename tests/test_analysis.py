@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from trifinger_mj import analyze, evaluate
+from trifinger_mj.evaluation import settle_times
 from trifinger_mj.training import train
 
 from test_training import tiny_config, tiny_task
@@ -101,9 +102,22 @@ def test_evaluate_and_analyze_a_tiny_real_run(tmp_path, capsys):
     assert set(results["splits"]) == {"in", "ood", "P0", "P11"}
     assert results["splits"]["in"]["episodes"] == 2
     # The same seeds give the same numbers.
-    assert evaluate.main([str(run), "--episodes", "2", "--splits", "in", "--out", str(tmp_path / "again")]) == 0
+    assert evaluate.main([str(run), "--episodes", "2", "--splits", "in", "--out", str(tmp_path / "again"),
+                          "--trace"]) == 0
     again = json.loads((tmp_path / "again" / "results.json").read_text())
     assert again["splits"]["in"] == results["splits"]["in"]
+    # The trace has a row per step, and its last step per episode is the episode's result.
+    assert "outcome settled" in capsys.readouterr().out
+    with open(tmp_path / "again" / "trace.csv") as f:
+        trace = list(csv.DictReader(f))
+    with open(tmp_path / "again" / "per_episode.csv") as f:
+        episodes = list(csv.DictReader(f))
+    steps = round(tiny_task("goal").env["episode_seconds"] / 0.04)
+    assert len(trace) == 2 * steps
+    for episode in episodes:
+        last = [row for row in trace if row["episode"] == episode["episode"]][-1]
+        assert int(last["step"]) == steps
+        assert float(last["fractional_success"]) == float(episode["fractional_success"])
     # Another checkpoint's evaluation goes beside the final one, not over it.
     assert evaluate.main([str(run / "checkpoints" / "best.pt"), "--episodes", "1", "--splits", "in"]) == 0
     assert json.loads((run / "eval_best" / "results.json").read_text())["splits"]["in"]["episodes"] == 1
@@ -112,6 +126,14 @@ def test_evaluate_and_analyze_a_tiny_real_run(tmp_path, capsys):
     out = tmp_path / "sweep" / "analysis"
     assert (out / "learning_curves.png").exists() and (out / "evaluation.png").exists()
     assert "## Evaluation" in (out / "report.md").read_text()
+
+
+def test_settle_times_is_when_fractional_success_stops_changing():
+    def episode(k, values):
+        return [{"episode": k, "time": 0.5 * (i + 1), "fractional_success": v} for i, v in enumerate(values)]
+
+    trace = episode(0, [0.0, 0.5, 0.9, 0.905, 0.9]) + episode(1, [0.2, 0.2, 0.2]) + episode(2, [0.0, 0.8, 0.3])
+    assert settle_times(trace) == [1.5, 0.5, 1.5]
 
 
 def test_evaluate_errors(tmp_path, capsys):

@@ -1,11 +1,12 @@
-"""python -m trifinger_mj.evaluate RUN_DIR_OR_CHECKPOINT [--episodes 100] [--splits in,ood,protocols] [--video 2]
+"""python -m trifinger_mj.evaluate RUN_DIR_OR_CHECKPOINT [--episodes 100] [--splits in,ood,protocols] [--video 2] [--trace]
 
 The deterministic policy of a run, on fixed evaluation seeds shared by every method, for:
 - `in`: the task's training distribution (the last curriculum stage, e.g. Table 1's advanced task);
 - `ood`: the task's out-of-distribution range (assets/spaces.yaml: size_ood, goal_ood, mass_ood);
 - `P0` ... `P11`: CausalWorld's pushing protocols adapted to our variables (`protocols` for all twelve).
 Per split: mean and standard deviation of the last-step fractional success, of its mean over the episode,
-and the success rate. Writes results.json, results.csv and per_episode.csv (and GIFs with --video) to
+and the success rate. Writes results.json, results.csv and per_episode.csv (GIFs with --video, and with
+--trace one row per step in trace.csv and when each episode's outcome settled) to
 RUN_DIR/eval/ (the run's final or latest checkpoint, which analyze reads), RUN_DIR/eval_<name>/ for any
 other checkpoint such as checkpoints/best.pt, or --out.
 """
@@ -25,7 +26,7 @@ from trifinger_mj import interventions as iv
 from trifinger_mj.agent import SAC
 from trifinger_mj.agent.checkpoint import load, read_extra
 from trifinger_mj.env import TriFingerEnv
-from trifinger_mj.evaluation import run_episodes, summarize
+from trifinger_mj.evaluation import run_episodes, settle_times, summarize
 from trifinger_mj.training import TrainConfig, config_from_dict
 from trifinger_mj.transfer import CHECKPOINT_NAMES, resolve_source
 
@@ -101,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", help="output directory (default: RUN_DIR/eval)")
     parser.add_argument("--joint-noise", type=float, help="start-pose noise in rad (default: the run's eval setting)")
     parser.add_argument("--video", type=int, default=0, help="record this many in-distribution episodes as GIFs")
+    parser.add_argument("--trace", action="store_true",
+                        help="also write trace.csv: one row per step (block, fingertips, reward, success)")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
     if args.episodes < 1:
@@ -123,17 +126,24 @@ def main(argv: list[str] | None = None) -> int:
         out = path.parent.parent / ("eval" if path.name in CHECKPOINT_NAMES else f"eval_{path.stem}")
     out.mkdir(parents=True, exist_ok=True)
 
-    results, episode_rows = {}, []
+    results, episode_rows, trace_rows = {}, [], []
     print(f"{path}: {config.task.name} task, {args.episodes} episodes per split from seed {seed}, "
           f"start-pose noise {noise} rad")
     for split, dist in dists.items():
         env = TriFingerEnv(**config.task.env, distribution=dist)
-        rows = run_episodes(lambda o: agent.act(o, deterministic=True), env, args.episodes, seed, noise)
+        trace = [] if args.trace else None
+        rows = run_episodes(lambda o: agent.act(o, deterministic=True), env, args.episodes, seed, noise, trace)
         results[split] = summarize(rows)
         episode_rows += [{"split": split, **row} for row in rows]
         r = results[split]
         print(f"  {split:>4}: fractional success {r['fractional_success_mean']:.3f} +- {r['fractional_success_std']:.3f}"
               f" (episode mean {r['mean_fractional_success_mean']:.3f}), success rate {r['success_mean']:.2f}")
+        if trace is not None:
+            settled = np.array(settle_times(trace))
+            print(f"        outcome settled (fractional success within 0.01 of its last value) after "
+                  f"{np.median(settled):.2f} s (median; 90th percentile {np.percentile(settled, 90):.2f} s) "
+                  f"of {env.episode_seconds:g} s")
+            trace_rows += [{"split": split, **row} for row in trace]
 
     meta = {"checkpoint": str(path.resolve()), "task": config.task.name, "seed": seed, "episodes": args.episodes,
             "initial_joint_noise": noise, "success_measure": "fractional (AABB over goal volume)"}
@@ -146,10 +156,17 @@ def main(argv: list[str] | None = None) -> int:
         writer = csv.DictWriter(f, list(episode_rows[0]))
         writer.writeheader()
         writer.writerows(episode_rows)
+    written = "results.json, results.csv, per_episode.csv"
+    if trace_rows:
+        with open(out / "trace.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, list(trace_rows[0]))
+            writer.writeheader()
+            writer.writerows(trace_rows)
+        written += ", trace.csv"
     if args.video:
         for gif in record_videos(agent, config, dists.get("in", next(iter(dists.values()))), args.video, out):
             print(f"  video: {gif}")
-    print(f"wrote {out}/results.json, results.csv, per_episode.csv")
+    print(f"wrote {out}/{{{written}}}")
     return 0
 
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.sim import REST_JOINT_POSITIONS
+from trifinger_mj.task import goal_distance, relative_angle
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -35,8 +36,12 @@ class EvalConfig:
 
 
 def run_episodes(policy: Policy, env: TriFingerEnv, episodes: int, seed: int,
-                 initial_joint_noise: float = 0.0) -> list[dict[str, float]]:
-    """One row per episode: return, last-step and mean fractional success, success, last-step IoU."""
+                 initial_joint_noise: float = 0.0,
+                 trace: list[dict[str, float]] | None = None) -> list[dict[str, float]]:
+    """One row per episode: return, last-step and mean fractional success, success, last-step IoU.
+
+    With a `trace` list, one row per step is appended to it as well (`trace_row`).
+    """
     rows = []
     for k in range(episodes):
         options = None
@@ -51,6 +56,8 @@ def run_episodes(policy: Policy, env: TriFingerEnv, episodes: int, seed: int,
             fractional_sum += info["fractional_success"]
             steps += 1
             done = terminated or truncated
+            if trace is not None:
+                trace.append({"episode": k, "step": steps, **trace_row(env, steps, reward, info)})
         rows.append({
             "episode": k,
             "seed": seed + k,
@@ -61,6 +68,41 @@ def run_episodes(policy: Policy, env: TriFingerEnv, episodes: int, seed: int,
             "iou": info["iou"],
         })
     return rows
+
+
+def trace_row(env: TriFingerEnv, steps: int, reward: float, info: dict) -> dict[str, float]:
+    """What one step did: time, reward, success, where the block is and how fast it moves, how far the
+    nearest fingertip is from it. For questions like "when does the block come to rest?"."""
+    sim = env.sim
+    return {
+        "time": steps * env.dt,
+        "reward": reward,
+        "fractional_success": info["fractional_success"],
+        "block_x": float(sim.block_position[0]),
+        "block_y": float(sim.block_position[1]),
+        "goal_distance": goal_distance(sim),
+        "goal_angle": relative_angle(sim),
+        "block_speed": float(np.linalg.norm(sim.block_linear_velocity)),
+        "nearest_fingertip": float(np.linalg.norm(sim.fingertip_positions - sim.block_position, axis=1).min()),
+    }
+
+
+def settle_times(trace: list[dict[str, float]], tolerance: float = 0.01) -> list[float]:
+    """Per episode of a trace, the time from which fractional success stays within `tolerance` of its
+    last-step value: when the episode's outcome was decided."""
+    by_episode: dict[float, list[dict[str, float]]] = {}
+    for row in trace:
+        by_episode.setdefault(row["episode"], []).append(row)
+    times = []
+    for rows in by_episode.values():
+        final = rows[-1]["fractional_success"]
+        settled = rows[-1]["time"]
+        for row in reversed(rows):
+            if abs(row["fractional_success"] - final) > tolerance:
+                break
+            settled = row["time"]
+        times.append(settled)
+    return times
 
 
 def summarize(rows: list[dict[str, float]]) -> dict[str, float]:

@@ -170,11 +170,11 @@ class PushTask:
     def reset(self, sim: TriFingerSim) -> None:
         self._fingertip_distance = fingertip_distance(sim)
         self._goal_distance = goal_distance(sim)
-        self._angle = _relative_angle(sim)
+        self._angle = relative_angle(sim)
 
     def reward(self, sim: TriFingerSim, fractional: float, iou: float, dt: float) -> tuple[float, dict[str, float]]:
         w = self.weights
-        tips, goal, angle = fingertip_distance(sim), goal_distance(sim), _relative_angle(sim)
+        tips, goal, angle = fingertip_distance(sim), goal_distance(sim), relative_angle(sim)
         terms = {
             "fingertips": dt * w.fingertips * (self._fingertip_distance - tips),
             "block_to_goal": dt * w.block_to_goal * (self._goal_distance - goal),
@@ -211,7 +211,7 @@ class GraspTask:
         return terms["distance"] + terms["block_motion"] + terms["approach"], terms
 
 
-def _relative_angle(sim: TriFingerSim) -> float:
+def relative_angle(sim: TriFingerSim) -> float:
     """Rotation angle between goal and block, 2 arccos(|w|) of their relative quaternion."""
     w = abs(float(sim.goal_quat_wxyz @ sim.block_quat_wxyz))
     return 2.0 * math.acos(min(w, 1.0))
