@@ -108,6 +108,7 @@ def test_evaluate_and_analyze_a_tiny_real_run(tmp_path, capsys):
     assert again["splits"]["in"] == results["splits"]["in"]
     # The trace has a row per step, and its last step per episode is the episode's result.
     assert "outcome settled" in capsys.readouterr().out
+    assert (tmp_path / "again" / "trace.png").stat().st_size > 10_000
     with open(tmp_path / "again" / "trace.csv") as f:
         trace = list(csv.DictReader(f))
     with open(tmp_path / "again" / "per_episode.csv") as f:

@@ -188,6 +188,37 @@ def plot_curves(runs: list[Run], window: int, metric: str, path: Path, points: i
     plt.close(fig)
 
 
+TRACE_PANELS = (("fractional_success", "fractional success", 1.0), ("block_speed", "block speed (cm/s)", 100.0),
+                ("goal_distance", "block to goal (cm)", 100.0), ("nearest_fingertip", "nearest fingertip (cm)", 100.0))
+
+
+def plot_trace(trace: list[dict[str, float | str]], path: Path) -> None:
+    """Per split, the median over episodes of each traced quantity against time, and its 10-90 % band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(TRACE_PANELS), 1, figsize=(7, 7.5), sharex=True)
+    for index, split in enumerate(dict.fromkeys(str(row["split"]) for row in trace)):
+        rows = [row for row in trace if row["split"] == split]
+        steps = max(int(row["step"]) for row in rows)
+        episodes = len({row["episode"] for row in rows})
+        time = np.array([float(row["time"]) for row in rows[:steps]])
+        for ax, (key, label, scale) in zip(axes, TRACE_PANELS):
+            values = scale * np.array([float(row[key]) for row in rows]).reshape(episodes, steps)
+            low, median, high = np.percentile(values, [10, 50, 90], axis=0)
+            ax.plot(time, median, color=f"C{index}", label=f"{split} (median of {episodes} episodes, 10-90 %)")
+            ax.fill_between(time, low, high, color=f"C{index}", alpha=0.2, linewidth=0)
+            ax.set_ylabel(label, fontsize=8)
+            ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="best")
+    axes[-1].set_xlabel("time in the episode (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def plot_evaluation(runs: list[Run], path: Path) -> bool:
     """Bars of in- and out-of-distribution fractional success per condition; False if nothing was evaluated."""
     import matplotlib

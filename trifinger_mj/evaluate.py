@@ -6,7 +6,7 @@ The deterministic policy of a run, on fixed evaluation seeds shared by every met
 - `P0` ... `P11`: CausalWorld's pushing protocols adapted to our variables (`protocols` for all twelve).
 Per split: mean and standard deviation of the last-step fractional success, of its mean over the episode,
 and the success rate. Writes results.json, results.csv and per_episode.csv (GIFs with --video, and with
---trace one row per step in trace.csv and when each episode's outcome settled) to
+--trace one row per step in trace.csv, its plot trace.png and when each episode's outcome settled) to
 RUN_DIR/eval/ (the run's final or latest checkpoint, which analyze reads), RUN_DIR/eval_<name>/ for any
 other checkpoint such as checkpoints/best.pt, or --out.
 """
@@ -24,6 +24,7 @@ import torch
 
 from trifinger_mj import interventions as iv
 from trifinger_mj.agent import SAC
+from trifinger_mj.analyze import plot_trace
 from trifinger_mj.agent.checkpoint import load, read_extra
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import run_episodes, settle_times, summarize
@@ -162,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
             writer = csv.DictWriter(f, list(trace_rows[0]))
             writer.writeheader()
             writer.writerows(trace_rows)
-        written += ", trace.csv"
+        plot_trace(trace_rows, out / "trace.png")
+        written += ", trace.csv, trace.png"
     if args.video:
         for gif in record_videos(agent, config, dists.get("in", next(iter(dists.values()))), args.video, out):
             print(f"  video: {gif}")
