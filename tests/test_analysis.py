@@ -107,7 +107,8 @@ def test_evaluate_and_analyze_a_tiny_real_run(tmp_path, capsys):
     again = json.loads((tmp_path / "again" / "results.json").read_text())
     assert again["splits"]["in"] == results["splits"]["in"]
     # The trace has a row per step, and its last step per episode is the episode's result.
-    assert "outcome settled" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "outcome settled" in printed and "at the last step (medians): block" in printed
     assert (tmp_path / "again" / "trace.png").stat().st_size > 10_000
     with open(tmp_path / "again" / "trace.csv") as f:
         trace = list(csv.DictReader(f))

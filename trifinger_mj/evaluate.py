@@ -144,6 +144,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"        outcome settled (fractional success within 0.01 of its last value) after "
                   f"{np.median(settled):.2f} s (median; 90th percentile {np.percentile(settled, 90):.2f} s) "
                   f"of {env.episode_seconds:g} s")
+            last = [row for row in trace if row["step"] == env.max_episode_steps]
+            print(f"        at the last step (medians): block {100 * np.median([r['goal_distance'] for r in last]):.2f} cm "
+                  f"from the goal, moving at {100 * np.median([r['block_speed'] for r in last]):.2f} cm/s; "
+                  f"nearest fingertip {100 * np.median([r['nearest_fingertip'] for r in last]):.1f} cm from the block")
             trace_rows += [{"split": split, **row} for row in trace]
 
     meta = {"checkpoint": str(path.resolve()), "task": config.task.name, "seed": seed, "episodes": args.episodes,
