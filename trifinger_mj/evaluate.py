@@ -70,6 +70,22 @@ def load_policy(source: str | Path, device: str = "cpu") -> tuple[SAC, TrainConf
     return agent, config, path
 
 
+def trace_summary(trace: list[dict[str, float]], env: TriFingerEnv) -> str:
+    """Two indented lines: when the episodes' outcomes settled, and where block and fingers were at the end."""
+    settled = np.array(settle_times(trace))
+    last = [row for row in trace if row["step"] == env.max_episode_steps]
+
+    def median_of(key: str, scale: float = 100.0) -> float:
+        return scale * float(np.median([row[key] for row in last]))
+
+    return (f"        outcome settled (fractional success within 0.01 of its last value) after "
+            f"{np.median(settled):.2f} s (median; 90th percentile {np.percentile(settled, 90):.2f} s) "
+            f"of {env.episode_seconds:g} s\n"
+            f"        at the last step (medians): block {median_of('goal_distance'):.2f} cm from the goal, "
+            f"moving at {median_of('block_speed'):.2f} cm/s; nearest fingertip "
+            f"{median_of('nearest_fingertip'):.1f} cm from the block")
+
+
 def save_gif(frames: list[np.ndarray], path: Path, fps: int = 25) -> None:
     from PIL import Image
 
@@ -140,14 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {split:>4}: fractional success {r['fractional_success_mean']:.3f} +- {r['fractional_success_std']:.3f}"
               f" (episode mean {r['mean_fractional_success_mean']:.3f}), success rate {r['success_mean']:.2f}")
         if trace is not None:
-            settled = np.array(settle_times(trace))
-            print(f"        outcome settled (fractional success within 0.01 of its last value) after "
-                  f"{np.median(settled):.2f} s (median; 90th percentile {np.percentile(settled, 90):.2f} s) "
-                  f"of {env.episode_seconds:g} s")
-            last = [row for row in trace if row["step"] == env.max_episode_steps]
-            print(f"        at the last step (medians): block {100 * np.median([r['goal_distance'] for r in last]):.2f} cm "
-                  f"from the goal, moving at {100 * np.median([r['block_speed'] for r in last]):.2f} cm/s; "
-                  f"nearest fingertip {100 * np.median([r['nearest_fingertip'] for r in last]):.1f} cm from the block")
+            print(trace_summary(trace, env))
             trace_rows += [{"split": split, **row} for row in trace]
 
     meta = {"checkpoint": str(path.resolve()), "task": config.task.name, "seed": seed, "episodes": args.episodes,
