@@ -1,4 +1,5 @@
-"""python -m trifinger_mj.evaluate RUN_DIR_OR_CHECKPOINT [--episodes 100] [--splits in,ood,protocols] [--video 2] [--trace]
+"""python -m trifinger_mj.evaluate RUN_DIR_OR_CHECKPOINT [--episodes 100] [--splits in,ood,protocols] [--video 2]
+    [--trace]
 
 The deterministic policy of a run, on fixed evaluation seeds shared by every method, for:
 - `in`: the task's training distribution (the last curriculum stage, e.g. Table 1's advanced task);
@@ -24,10 +25,10 @@ import torch
 
 from trifinger_mj import interventions as iv
 from trifinger_mj.agent import SAC
-from trifinger_mj.analyze import plot_trace
 from trifinger_mj.agent.checkpoint import load, read_extra
+from trifinger_mj.analyze import plot_trace
 from trifinger_mj.env import TriFingerEnv
-from trifinger_mj.evaluation import run_episodes, settle_times, summarize
+from trifinger_mj.evaluation import episodes_of, run_episodes, settle_times, summarize
 from trifinger_mj.training import TrainConfig, config_from_dict
 from trifinger_mj.transfer import CHECKPOINT_NAMES, resolve_source
 
@@ -73,7 +74,7 @@ def load_policy(source: str | Path, device: str = "cpu") -> tuple[SAC, TrainConf
 def trace_summary(trace: list[dict[str, float]], env: TriFingerEnv) -> str:
     """Two indented lines: when the episodes' outcomes settled, and where block and fingers were at the end."""
     settled = np.array(settle_times(trace))
-    last = [row for row in trace if row["step"] == env.max_episode_steps]
+    last = [rows[-1] for rows in episodes_of(trace)]
 
     def median_of(key: str, scale: float = 100.0) -> float:
         return scale * float(np.median([row[key] for row in last]))
@@ -119,8 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", help="output directory (default: RUN_DIR/eval)")
     parser.add_argument("--joint-noise", type=float, help="start-pose noise in rad (default: the run's eval setting)")
     parser.add_argument("--video", type=int, default=0, help="record this many in-distribution episodes as GIFs")
-    parser.add_argument("--trace", action="store_true",
-                        help="also write trace.csv: one row per step (block, fingertips, reward, success)")
+    parser.add_argument("--trace", action="store_true", help="also write trace.csv (one row per step: block, "
+                        "fingertips, reward, success) and its plot trace.png")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
     if args.episodes < 1:

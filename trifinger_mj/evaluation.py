@@ -87,14 +87,19 @@ def trace_row(env: TriFingerEnv, steps: int, reward: float, info: dict) -> dict[
     }
 
 
-def settle_times(trace: list[dict[str, float]], tolerance: float = 0.01) -> list[float]:
-    """Per episode of a trace, the time from which fractional success stays within `tolerance` of its
-    last-step value: when the episode's outcome was decided."""
+def episodes_of(trace: list[dict[str, float]]) -> list[list[dict[str, float]]]:
+    """A trace's rows grouped by episode, in order."""
     by_episode: dict[float, list[dict[str, float]]] = {}
     for row in trace:
         by_episode.setdefault(row["episode"], []).append(row)
+    return list(by_episode.values())
+
+
+def settle_times(trace: list[dict[str, float]], tolerance: float = 0.01) -> list[float]:
+    """Per episode of a trace, the time from which fractional success stays within `tolerance` of its
+    last-step value: when the episode's outcome was decided."""
     times = []
-    for rows in by_episode.values():
+    for rows in episodes_of(trace):
         final = rows[-1]["fractional_success"]
         settled = rows[-1]["time"]
         for row in reversed(rows):
