@@ -87,6 +87,14 @@ def trace_summary(trace: list[dict[str, float]], env: TriFingerEnv) -> str:
             f"{median_of('nearest_fingertip'):.1f} cm from the block")
 
 
+def write_csv(path: Path, rows: list[dict], fields: tuple[str, ...] | None = None) -> None:
+    """Rows as CSV; the columns are `fields` (others ignored), else the first row's keys."""
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fields or list(rows[0]), extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
 def save_gif(frames: list[np.ndarray], path: Path, fps: int = 25) -> None:
     from PIL import Image
 
@@ -163,20 +171,11 @@ def main(argv: list[str] | None = None) -> int:
     meta = {"checkpoint": str(path.resolve()), "task": config.task.name, "seed": seed, "episodes": args.episodes,
             "initial_joint_noise": noise, "success_measure": "fractional (AABB over goal volume)"}
     (out / "results.json").write_text(json.dumps({"meta": meta, "splits": results}, indent=2))
-    with open(out / "results.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, SPLIT_FIELDS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows({"split": s, **r} for s, r in results.items())
-    with open(out / "per_episode.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, list(episode_rows[0]))
-        writer.writeheader()
-        writer.writerows(episode_rows)
+    write_csv(out / "results.csv", [{"split": s, **r} for s, r in results.items()], SPLIT_FIELDS)
+    write_csv(out / "per_episode.csv", episode_rows)
     written = "results.json, results.csv, per_episode.csv"
     if trace_rows:
-        with open(out / "trace.csv", "w", newline="") as f:
-            writer = csv.DictWriter(f, list(trace_rows[0]))
-            writer.writeheader()
-            writer.writerows(trace_rows)
+        write_csv(out / "trace.csv", trace_rows)
         plot_trace(trace_rows, out / "trace.png")
         written += ", trace.csv, trace.png"
     if args.video:
