@@ -103,7 +103,7 @@ def test_evaluate_and_analyze_a_tiny_real_run(tmp_path, capsys):
     assert results["splits"]["in"]["episodes"] == 2
     # The same seeds give the same numbers.
     assert evaluate.main([str(run), "--episodes", "2", "--splits", "in", "--out", str(tmp_path / "again"),
-                          "--trace"]) == 0
+                          "--trace", "--sensitivity", "0,0.05"]) == 0
     again = json.loads((tmp_path / "again" / "results.json").read_text())
     assert again["splits"]["in"] == results["splits"]["in"]
     # The trace has a row per step, and its last step per episode is the episode's result.
@@ -120,6 +120,20 @@ def test_evaluate_and_analyze_a_tiny_real_run(tmp_path, capsys):
         last = [row for row in trace if row["episode"] == episode["episode"]][-1]
         assert int(last["step"]) == steps
         assert float(last["fractional_success"]) == float(episode["fractional_success"])
+    # Start-pose sensitivity: unperturbed starts reproduce the reference episode exactly, closed loop and
+    # replayed open loop; perturbed ones change it.
+    with open(tmp_path / "again" / "sensitivity.csv") as f:
+        sensitivity = list(csv.DictReader(f))
+    assert [(r["scale"], r["loop"]) for r in sensitivity[:3]] == [
+        ("0.0", "reference"), ("0.0", "closed"), ("0.0", "open")]
+    assert len(sensitivity) == 1 + 2 * 2 * 2
+    reference = sensitivity[0]["return"]
+    assert all(r["return"] == reference for r in sensitivity if r["scale"] == "0.0")
+    assert all(r["return"] != reference for r in sensitivity if r["scale"] == "0.05")
+    assert "open-loop replay" in printed
+    with pytest.raises(SystemExit):
+        evaluate.main([str(run), "--sensitivity", "0.1,-1"])
+    assert "noise scales >= 0 in rad, got '-1'" in capsys.readouterr().err
     # Another checkpoint's evaluation goes beside the final one, not over it.
     assert evaluate.main([str(run / "checkpoints" / "best.pt"), "--episodes", "1", "--splits", "in"]) == 0
     assert json.loads((run / "eval_best" / "results.json").read_text())["splits"]["in"]["episodes"] == 1

@@ -1,15 +1,18 @@
 """python -m trifinger_mj.evaluate RUN_DIR_OR_CHECKPOINT [--episodes 100] [--splits in,ood,protocols] [--video 2]
-    [--trace]
+    [--trace] [--sensitivity 0.0001,0.001,0.01]
 
 The deterministic policy of a run, on fixed evaluation seeds shared by every method, for:
 - `in`: the task's training distribution (the last curriculum stage, e.g. Table 1's advanced task);
 - `ood`: the task's out-of-distribution range (assets/spaces.yaml: size_ood, goal_ood, mass_ood);
 - `P0` ... `P11`: CausalWorld's pushing protocols adapted to our variables (`protocols` for all twelve).
 Per split: mean and standard deviation of the last-step fractional success, of its mean over the episode,
-and the success rate. Writes results.json, results.csv and per_episode.csv (GIFs with --video, and with
---trace one row per step in trace.csv, its plot trace.png and when each episode's outcome settled) to
-RUN_DIR/eval/ (the run's final or latest checkpoint, which analyze reads), RUN_DIR/eval_<name>/ for any
-other checkpoint such as checkpoints/best.pt, or --out.
+and the success rate. Writes results.json, results.csv and per_episode.csv to RUN_DIR/eval/ (the run's final
+or latest checkpoint, which analyze reads), RUN_DIR/eval_<name>/ for any other checkpoint such as
+checkpoints/best.pt, or --out. Also written there on request:
+- --video N: N in-distribution episodes as GIFs;
+- --trace: one row per step in trace.csv, its plot trace.png, and when each episode's outcome settled;
+- --sensitivity SCALES: sensitivity.csv, how widely start poses perturbed by each scale spread the outcome,
+  closed loop and with the rest-pose episode's actions replayed open loop.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from trifinger_mj.agent import SAC
 from trifinger_mj.agent.checkpoint import load, read_extra
 from trifinger_mj.analyze import plot_trace
 from trifinger_mj.env import TriFingerEnv
-from trifinger_mj.evaluation import episodes_of, run_episodes, settle_times, summarize
+from trifinger_mj.evaluation import episodes_of, run_episodes, settle_times, start_sensitivity, summarize
 from trifinger_mj.training import TrainConfig, config_from_dict
 from trifinger_mj.transfer import CHECKPOINT_NAMES, resolve_source
 
@@ -87,6 +90,35 @@ def trace_summary(trace: list[dict[str, float]], env: TriFingerEnv) -> str:
             f"{median_of('nearest_fingertip'):.1f} cm from the block")
 
 
+def parse_scales(parser: argparse.ArgumentParser, text: str | None) -> list[float]:
+    """--sensitivity's noise scales; a parser error names a value that is not a number >= 0."""
+    if text is None:
+        return []
+    scales = []
+    for item in text.split(","):
+        try:
+            scale = float(item)
+        except ValueError:
+            scale = -1.0
+        if not scale >= 0:
+            parser.error(f"--sensitivity takes comma-separated noise scales >= 0 in rad, got {item.strip()!r}")
+        scales.append(scale)
+    return scales
+
+
+def sensitivity_summary(rows: list[dict]) -> str:
+    """One indented line per noise scale: the spread of the outcome closed loop and open loop."""
+    reference = rows[0]["fractional_success"]
+    lines = [f"  start-pose sensitivity: the rest-pose episode ends at fractional success {reference:.3f}"]
+    for scale in dict.fromkeys(row["scale"] for row in rows[1:]):
+        def spread(loop: str) -> str:
+            values = np.array([r["fractional_success"] for r in rows if r["scale"] == scale and r["loop"] == loop])
+            return f"{values.mean():.3f} +- {values.std():.3f}"
+        lines.append(f"        starts within {scale:g} rad: closed loop {spread('closed')}, "
+                     f"open-loop replay {spread('open')}")
+    return "\n".join(lines)
+
+
 def write_csv(path: Path, rows: list[dict], fields: tuple[str, ...] | None = None) -> None:
     """Rows as CSV; the columns are `fields` (others ignored), else the first row's keys."""
     with open(path, "w", newline="") as f:
@@ -130,10 +162,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--video", type=int, default=0, help="record this many in-distribution episodes as GIFs")
     parser.add_argument("--trace", action="store_true", help="also write trace.csv (one row per step: block, "
                         "fingertips, reward, success) and its plot trace.png")
+    parser.add_argument("--sensitivity", metavar="SCALES", help="comma-separated start-pose noise scales in rad: "
+                        "per scale, --episodes starts perturbed from the rest pose (block and goal of the first "
+                        "in-distribution episode), closed loop and open loop (the rest-pose episode's actions "
+                        "replayed)")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be at least 1, got {args.episodes}")
+    scales = parse_scales(parser, args.sensitivity)
     torch.set_num_threads(args.threads)
     try:
         agent, config, path = load_policy(args.source)
@@ -178,6 +215,12 @@ def main(argv: list[str] | None = None) -> int:
         write_csv(out / "trace.csv", trace_rows)
         plot_trace(trace_rows, out / "trace.png")
         written += ", trace.csv, trace.png"
+    if scales:
+        env = TriFingerEnv(**config.task.env, distribution=dists.get("in", next(iter(dists.values()))))
+        rows = start_sensitivity(lambda o: agent.act(o, deterministic=True), env, scales, args.episodes, seed)
+        print(sensitivity_summary(rows))
+        write_csv(out / "sensitivity.csv", rows)
+        written += ", sensitivity.csv"
     if args.video:
         for gif in record_videos(agent, config, dists.get("in", next(iter(dists.values()))), args.video, out):
             print(f"  video: {gif}")

@@ -44,29 +44,63 @@ def run_episodes(policy: Policy, env: TriFingerEnv, episodes: int, seed: int,
     """
     rows = []
     for k in range(episodes):
-        options = None
+        start = None
         if initial_joint_noise > 0:
-            noise = np.random.default_rng(seed + k).uniform(-initial_joint_noise, initial_joint_noise, 9)
-            options = {"interventions": {"joint_positions": REST_JOINT_POSITIONS + noise}}
-        obs, info = env.reset(seed=seed + k, options=options)
-        total, fractional_sum, steps, done = 0.0, 0.0, 0, False
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(policy(obs))
-            total += reward
-            fractional_sum += info["fractional_success"]
-            steps += 1
-            done = terminated or truncated
-            if trace is not None:
-                trace.append({"episode": k, "step": steps, **trace_row(env, steps, reward, info)})
-        rows.append({
-            "episode": k,
-            "seed": seed + k,
-            "return": total,
-            "fractional_success": info["fractional_success"],
-            "mean_fractional_success": fractional_sum / steps,
-            "success": float(info["success"]),
-            "iou": info["iou"],
-        })
+            start = REST_JOINT_POSITIONS + np.random.default_rng(seed + k).uniform(
+                -initial_joint_noise, initial_joint_noise, 9)
+        rows.append({"episode": k, "seed": seed + k, **run_episode(policy, env, seed + k, start, trace, k)})
+    return rows
+
+
+def run_episode(policy: Policy, env: TriFingerEnv, seed: int, start_pose: np.ndarray | None = None,
+                trace: list[dict[str, float]] | None = None, episode: int = 0) -> dict[str, float]:
+    """One episode from `env.reset(seed=seed)`, with the fingers at `start_pose` (9 joint positions) if given."""
+    options = None if start_pose is None else {"interventions": {"joint_positions": start_pose}}
+    obs, info = env.reset(seed=seed, options=options)
+    total, fractional_sum, steps, done = 0.0, 0.0, 0, False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        total += reward
+        fractional_sum += info["fractional_success"]
+        steps += 1
+        done = terminated or truncated
+        if trace is not None:
+            trace.append({"episode": episode, "step": steps, **trace_row(env, steps, reward, info)})
+    return {
+        "return": total,
+        "fractional_success": info["fractional_success"],
+        "mean_fractional_success": fractional_sum / steps,
+        "success": float(info["success"]),
+        "iou": info["iou"],
+    }
+
+
+def start_sensitivity(policy: Policy, env: TriFingerEnv, scales: list[float], episodes: int,
+                      seed: int) -> list[dict[str, float | str]]:
+    """How much the outcome depends on the start pose, and whether the policy or the physics spreads it.
+
+    A reference episode starts from the rest pose. Then, for each noise scale, `episodes` starts perturbed by
+    up to that much per joint (uniform, in rad) run twice: closed loop (the policy acts on what it sees) and
+    open loop (the reference episode's actions replayed). Every episode resets with the same `seed`, so block
+    and goal are the reference's. Open-loop outcomes that spread as widely as the closed-loop ones mean that
+    the physics amplifies the start's difference, not the policy. One row per episode.
+    """
+    reference_actions: list[np.ndarray] = []
+
+    def recording(obs: np.ndarray) -> np.ndarray:
+        reference_actions.append(policy(obs))
+        return reference_actions[-1]
+
+    reference = run_episode(recording, env, seed, REST_JOINT_POSITIONS)
+    rows: list[dict[str, float | str]] = [{"scale": 0.0, "loop": "reference", "start": 0, **reference}]
+    for scale in scales:
+        noise = np.random.default_rng(seed)
+        for k in range(episodes):
+            start = REST_JOINT_POSITIONS + noise.uniform(-scale, scale, 9)
+            replay = iter(reference_actions)
+            rows.append({"scale": scale, "loop": "closed", "start": k, **run_episode(policy, env, seed, start)})
+            rows.append({"scale": scale, "loop": "open", "start": k,
+                         **run_episode(lambda obs: next(replay), env, seed, start)})
     return rows
 
 
