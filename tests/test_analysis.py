@@ -109,6 +109,7 @@ def test_evaluate_and_analyze_a_tiny_real_run(tmp_path, capsys):
     # The trace has a row per step, and its last step per episode is the episode's result.
     printed = capsys.readouterr().out
     assert "outcome settled" in printed and "at the last step (medians): block" in printed
+    assert "actuators at their torque limit (mean share)" in printed
     assert (tmp_path / "again" / "trace.png").stat().st_size > 10_000
     with open(tmp_path / "again" / "trace.csv") as f:
         trace = list(csv.DictReader(f))
@@ -120,6 +121,7 @@ def test_evaluate_and_analyze_a_tiny_real_run(tmp_path, capsys):
         last = [row for row in trace if row["episode"] == episode["episode"]][-1]
         assert int(last["step"]) == steps
         assert float(last["fractional_success"]) == float(episode["fractional_success"])
+    assert all(0.0 <= float(row["torque_limited"]) <= 1.0 for row in trace)
     # Start-pose sensitivity: unperturbed starts reproduce the reference episode exactly, closed loop and
     # replayed open loop; perturbed ones change it.
     with open(tmp_path / "again" / "sensitivity.csv") as f:

@@ -99,6 +99,16 @@ def test_torque_is_clipped_at_036():
     assert np.isclose(np.abs(sim.data.actuator_force).max(), 0.36)
 
 
+def test_torque_limited_share_counts_saturated_actuators():
+    sim = TriFingerSim()
+    rest_action = (REST_JOINT_POSITIONS - (JOINT_TARGET_HIGH + JOINT_TARGET_LOW) / 2) / (
+        (JOINT_TARGET_HIGH - JOINT_TARGET_LOW) / 2)
+    sim.step(rest_action)  # holding the rest pose takes far less than the motors' limit
+    assert sim.torque_limited_share() == 0.0
+    sim.step(np.ones(9))  # every target jumps to the top of its range: every motor pushes at its limit
+    assert sim.torque_limited_share() == 1.0
+
+
 def _compiled_with_block(size: np.ndarray, mass: float) -> mujoco.MjModel:
     spec = mujoco.MjSpec.from_file(str(asset("scene.xml")))
     spec.geom("block").size = size / 2

@@ -189,7 +189,8 @@ def plot_curves(runs: list[Run], window: int, metric: str, path: Path, points: i
 
 
 TRACE_PANELS = (("fractional_success", "fractional success", 1.0), ("block_speed", "block speed (cm/s)", 100.0),
-                ("goal_distance", "block to goal (cm)", 100.0), ("nearest_fingertip", "nearest fingertip (cm)", 100.0))
+                ("goal_distance", "block to goal (cm)", 100.0), ("nearest_fingertip", "nearest fingertip (cm)", 100.0),
+                ("torque_limited", "actuators at\ntorque limit", 1.0))
 
 
 def plot_trace(trace: list[dict[str, float | str]], path: Path) -> None:
@@ -199,7 +200,7 @@ def plot_trace(trace: list[dict[str, float | str]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(TRACE_PANELS), 1, figsize=(7, 7.5), sharex=True)
+    fig, axes = plt.subplots(len(TRACE_PANELS), 1, figsize=(7, 9), sharex=True)
     for index, split in enumerate(dict.fromkeys(str(row["split"]) for row in trace)):
         rows = [row for row in trace if row["split"] == split]
         steps = max(int(row["step"]) for row in rows)

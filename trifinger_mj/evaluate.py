@@ -74,20 +74,29 @@ def load_policy(source: str | Path, device: str = "cpu") -> tuple[SAC, TrainConf
     return agent, config, path
 
 
+STRIKE_SECONDS = 0.5  # the trace summary's early window: about how long the quickstart's agents strike
+
+
 def trace_summary(trace: list[dict[str, float]], env: TriFingerEnv) -> str:
-    """Two indented lines: when the episodes' outcomes settled, and where block and fingers were at the end."""
+    """Three indented lines: when the episodes' outcomes settled, where block and fingers were at the end, and
+    how often the actuators were at their torque limit early and late in the episode."""
     settled = np.array(settle_times(trace))
     last = [rows[-1] for rows in episodes_of(trace)]
 
     def median_of(key: str, scale: float = 100.0) -> float:
         return scale * float(np.median([row[key] for row in last]))
 
+    early = [row["torque_limited"] for row in trace if row["time"] <= STRIKE_SECONDS + 1e-9]
+    later = [row["torque_limited"] for row in trace if row["time"] > STRIKE_SECONDS + 1e-9]
+
     return (f"        outcome settled (fractional success within 0.01 of its last value) after "
             f"{np.median(settled):.2f} s (median; 90th percentile {np.percentile(settled, 90):.2f} s) "
             f"of {env.episode_seconds:g} s\n"
             f"        at the last step (medians): block {median_of('goal_distance'):.2f} cm from the goal, "
             f"moving at {median_of('block_speed'):.2f} cm/s; nearest fingertip "
-            f"{median_of('nearest_fingertip'):.1f} cm from the block")
+            f"{median_of('nearest_fingertip'):.1f} cm from the block\n"
+            f"        actuators at their torque limit (mean share): {np.mean(early):.2f} in the first "
+            f"{STRIKE_SECONDS:g} s, {np.mean(later) if later else float('nan'):.2f} after")
 
 
 def parse_scales(parser: argparse.ArgumentParser, text: str | None) -> list[float]:

@@ -106,7 +106,8 @@ def start_sensitivity(policy: Policy, env: TriFingerEnv, scales: list[float], ep
 
 def trace_row(env: TriFingerEnv, steps: int, reward: float, info: dict) -> dict[str, float]:
     """What one step did: time, reward, success, where the block is and how fast it moves, how far the
-    nearest fingertip is from it. For questions like "when does the block come to rest?"."""
+    nearest fingertip is from it, the share of actuators at their torque limit at the step's end. For
+    questions like "when does the block come to rest?"."""
     sim = env.sim
     return {
         "time": steps * env.dt,
@@ -118,6 +119,7 @@ def trace_row(env: TriFingerEnv, steps: int, reward: float, info: dict) -> dict[
         "goal_angle": relative_angle(sim),
         "block_speed": float(np.linalg.norm(sim.block_linear_velocity)),
         "nearest_fingertip": float(np.linalg.norm(sim.fingertip_positions - sim.block_position, axis=1).min()),
+        "torque_limited": sim.torque_limited_share(),
     }
 
 

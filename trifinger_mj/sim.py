@@ -206,6 +206,12 @@ class TriFingerSim:
         self.goal_quat_wxyz = self.data.mocap_quat[self._goal_mocap]
         self.goal_rotation = self.data.xmat[self.model.body("goal").id].reshape(3, 3)
 
+    def torque_limited_share(self) -> float:
+        """Share of the nine actuators at their torque limit now: the PD law asks for more than the motor's
+        0.36 Nm, so the finger's motion no longer depends on how far the target is."""
+        limit = self.model.actuator_forcerange[:, 1]
+        return float(np.mean(np.abs(self.data.actuator_force) >= 0.999 * limit))
+
     def block_angular_velocity(self) -> np.ndarray:
         """World-frame angular velocity (MuJoCo's free joint stores it in the body frame)."""
         return self.block_rotation @ self._block_angular_velocity_local
