@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--joint-noise", type=float, help="start-pose noise in rad (default: the run's eval setting)")
     parser.add_argument("--video", type=int, default=0, help="record this many in-distribution episodes as GIFs")
     parser.add_argument("--trace", action="store_true", help="also write trace.csv (one row per step: block, "
-                        "fingertips, reward, success) and its plot trace.png")
+                        "fingertips, torque limits, reward, success) and its plot trace.png")
     parser.add_argument("--sensitivity", metavar="SCALES", help="comma-separated start-pose noise scales in rad: "
                         "per scale, --episodes starts perturbed from the rest pose (block and goal of the first "
                         "in-distribution episode), closed loop and open loop (the rest-pose episode's actions "
