@@ -13,6 +13,7 @@ from trifinger_mj.sim import (
     REST_JOINT_POSITIONS,
     TriFingerSim,
     box_inertia,
+    joint_targets_to_normalized,
     normalized_to_joint_targets,
 )
 
@@ -101,8 +102,8 @@ def test_torque_is_clipped_at_036():
 
 def test_torque_limited_share_counts_saturated_actuators():
     sim = TriFingerSim()
-    rest_action = (REST_JOINT_POSITIONS - (JOINT_TARGET_HIGH + JOINT_TARGET_LOW) / 2) / (
-        (JOINT_TARGET_HIGH - JOINT_TARGET_LOW) / 2)
+    rest_action = joint_targets_to_normalized(REST_JOINT_POSITIONS)
+    np.testing.assert_allclose(normalized_to_joint_targets(rest_action), REST_JOINT_POSITIONS, atol=1e-6)
     sim.step(rest_action)  # holding the rest pose takes far less than the motors' limit
     assert sim.torque_limited_share() == 0.0
     sim.step(np.ones(9))  # every target jumps to the top of its range: every motor pushes at its limit

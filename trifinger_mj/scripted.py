@@ -17,7 +17,7 @@ import numpy as np
 
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import run_episodes, summarize
-from trifinger_mj.sim import _ACTION_OFFSET, _ACTION_SCALE, FINGER_ANGLES, REST_JOINT_POSITIONS
+from trifinger_mj.sim import FINGER_ANGLES, REST_JOINT_POSITIONS, joint_targets_to_normalized
 
 APPROACH_SECONDS = 0.6  # fingertips to above the block's back
 DESCEND_SECONDS = 0.4  # then down to pushing height
@@ -83,7 +83,7 @@ class ScriptedPush:
             # Half of the previous target's lead is kept: it holds the fingertip against gravity and the block.
             lead = self._targets[joints] - q
             self._targets[joints] = q + np.clip(step, -MAX_JOINT_STEP, MAX_JOINT_STEP) + 0.5 * lead
-        return ((self._targets - _ACTION_OFFSET) / _ACTION_SCALE).astype(np.float32)
+        return joint_targets_to_normalized(self._targets)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -260,3 +260,8 @@ class TriFingerSim:
 def normalized_to_joint_targets(action: np.ndarray) -> np.ndarray:
     """CausalWorld's affine map from an action in [-1, 1]^9 (clipped) to joint targets in rad."""
     return np.clip(action, -1.0, 1.0) * _ACTION_SCALE + _ACTION_OFFSET
+
+
+def joint_targets_to_normalized(targets: np.ndarray) -> np.ndarray:
+    """The inverse map: joint targets in rad to the action in [-1, 1]^9 that asks for them (float32)."""
+    return np.clip((targets - _ACTION_OFFSET) / _ACTION_SCALE, -1.0, 1.0).astype(np.float32)
