@@ -77,7 +77,7 @@ class ScriptedPush:
             joints = slice(3 * finger, 3 * finger + 3)
             mujoco.mj_jacSite(sim.model, sim.data, self._jacobian, None, self._tips[finger])
             jacobian = self._jacobian[:, joints]
-            error = self._tip_goal(offset, time) - sim.data.site_xpos[self._tips[finger]]
+            error = self._tip_goal(offset, time) - sim.fingertip_positions[finger]
             step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + DAMPING * np.eye(3), error)
             q = sim.joint_positions[joints]
             # Half of the previous target's lead is kept: it holds the fingertip against gravity and the block.
