@@ -224,14 +224,15 @@ def main(argv: list[str] | None = None) -> int:
         write_csv(out / "trace.csv", trace_rows)
         plot_trace(trace_rows, out / "trace.png")
         written += ", trace.csv, trace.png"
+    in_distribution = dists.get("in", next(iter(dists.values())))  # what --sensitivity and --video use
     if scales:
-        env = TriFingerEnv(**config.task.env, distribution=dists.get("in", next(iter(dists.values()))))
+        env = TriFingerEnv(**config.task.env, distribution=in_distribution)
         rows = start_sensitivity(lambda o: agent.act(o, deterministic=True), env, scales, args.episodes, seed)
         print(sensitivity_summary(rows))
         write_csv(out / "sensitivity.csv", rows)
         written += ", sensitivity.csv"
     if args.video:
-        for gif in record_videos(agent, config, dists.get("in", next(iter(dists.values()))), args.video, out):
+        for gif in record_videos(agent, config, in_distribution, args.video, out):
             print(f"  video: {gif}")
     print(f"wrote {out}/{{{written}}}")
     return 0
