@@ -6,6 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from trifinger_mj.env import PhysicsError, TriFingerEnv
+from trifinger_mj.sim import REST_JOINT_POSITIONS
 
 ENV_IDS = ["TriFingerPush-v0", "TriFingerPushFixed-v0", "TriFingerPushSize-v0", "TriFingerPushGoal-v0",
            "TriFingerPushMass-v0", "TriFingerGrasp-v0"]
@@ -60,6 +61,14 @@ def test_skip_frame_and_episode_length():
     assert env.unwrapped.max_episode_steps == 833
     env = gym.make("TriFingerPush-v0", episode_seconds=2.0)
     assert env.unwrapped.max_episode_steps == 50
+
+
+def test_max_target_step_starts_from_the_perturbed_start_pose():
+    env = TriFingerEnv(max_target_step=0.03)
+    start = REST_JOINT_POSITIONS + 0.01
+    env.reset(seed=0, options={"interventions": {"joint_positions": start}})
+    env.step(-np.ones(9, dtype=np.float32))
+    np.testing.assert_allclose(env.sim.data.ctrl, start - 0.03, atol=1e-7)
 
 
 def test_constructor_errors():

@@ -110,6 +110,31 @@ def test_torque_limited_share_counts_saturated_actuators():
     assert sim.torque_limited_share() == 1.0
 
 
+def test_max_target_step_moves_targets_gradually_and_keeps_motors_off_their_limit():
+    sim = TriFingerSim(max_target_step=0.03)
+    start = np.tile([0.1, 0.6, -0.9], 3)
+    sim.set_joint_positions(start)  # an intervention on the joints also moves the targets there
+    sim.forward()
+    sim.step(np.ones(9))  # asks for the top of every range at once
+    np.testing.assert_allclose(sim.data.ctrl, start + 0.03)
+    assert sim.torque_limited_share() == 0.0  # 10 Nm/rad x 0.03 rad stays under the 0.36 Nm limit
+    targets = normalized_to_joint_targets(np.zeros(9))
+    previous = sim.data.ctrl.copy()
+    for _ in range(200):
+        sim.step(np.zeros(9))
+        assert np.abs(sim.data.ctrl - previous).max() <= 0.03 + 1e-12
+        previous = sim.data.ctrl.copy()
+    np.testing.assert_allclose(sim.data.ctrl, targets)  # reached, not stuck at the limit
+    sim.reset()
+    np.testing.assert_allclose(sim.data.ctrl, REST_JOINT_POSITIONS, atol=1e-7)  # the next episode starts at rest
+
+
+def test_without_max_target_step_targets_jump():
+    sim = TriFingerSim()
+    sim.step(np.ones(9))
+    np.testing.assert_allclose(sim.data.ctrl, JOINT_TARGET_HIGH)
+
+
 def _compiled_with_block(size: np.ndarray, mass: float) -> mujoco.MjModel:
     spec = mujoco.MjSpec.from_file(str(asset("scene.xml")))
     spec.geom("block").size = size / 2
@@ -169,6 +194,12 @@ def test_friction_pairs_follow_pybullet_products():
 def test_invalid_skip_frame():
     with pytest.raises(ValueError, match="skip_frame"):
         TriFingerSim(skip_frame=0)
+
+
+@pytest.mark.parametrize("step", [0.0, -0.01])
+def test_invalid_max_target_step(step):
+    with pytest.raises(ValueError, match=rf"max_target_step must be positive .* got {step}"):
+        TriFingerSim(max_target_step=step)
 
 
 def test_wall_keeps_the_block_in_the_arena():

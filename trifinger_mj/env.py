@@ -37,6 +37,8 @@ class TriFingerEnv(gym.Env):
         reward: push reward preset ("paper" = Eqn 2, "causalworld", "causalworld_sac") or PushReward weights.
         skip_frame: physics steps (4 ms each) per env step; 10 gives CausalWorld's 25 Hz.
         episode_seconds: simulated seconds per episode (10 in CausalWorld).
+        max_target_step: if set, each joint target moves at most this many rad per env step (not
+            CausalWorld's interface: it makes the motors' full-torque strikes impossible; docs/learning.md).
         intervention_space: "A", "B", "A_B", "paper" or a mapping of variable -> [low, high].
         distribution: sampled at every reset; a name from assets/spaces.yaml, a mapping, or None (defaults only).
         observe_context: hidden variables appended to the observation (context-aware), e.g. ("block_mass",).
@@ -51,6 +53,7 @@ class TriFingerEnv(gym.Env):
         reward: str | PushReward | GraspReward | None = None,
         skip_frame: int = 10,
         episode_seconds: float = 10.0,
+        max_target_step: float | None = None,
         intervention_space: str | Mapping[str, Any] = "A_B",
         distribution: str | Mapping[str, Any] | None = None,
         observe_context: Sequence[str] = (),
@@ -68,7 +71,7 @@ class TriFingerEnv(gym.Env):
         if unknown:
             raise ValueError(f"observe_context: unknown {unknown}; allowed: {list(CONTEXT_VARIABLES)}")
         self.task = make_task(task, reward)
-        self.sim = TriFingerSim(skip_frame)
+        self.sim = TriFingerSim(skip_frame, max_target_step=max_target_step)
         self.space = iv.as_space(intervention_space, "space")
         self.set_distribution(distribution)
         self.tie_goal_size = tie_goal_size

@@ -62,12 +62,15 @@ class TriFingerSim:
     written, then `mj_setConst` recomputes the derived constants and collision bounds.
     """
 
-    def __init__(self, skip_frame: int = 10, scene: str = "scene.xml") -> None:
+    def __init__(self, skip_frame: int = 10, scene: str = "scene.xml", max_target_step: float | None = None) -> None:
         if not isinstance(skip_frame, (int, np.integer)) or skip_frame < 1:
             raise ValueError(f"skip_frame must be a positive integer, got {skip_frame!r}")
+        if max_target_step is not None and not max_target_step > 0:
+            raise ValueError(f"max_target_step must be positive (rad per env step) or None, got {max_target_step!r}")
         self.model = mujoco.MjModel.from_xml_path(str(asset(scene)))
         self.data = mujoco.MjData(self.model)
         self.skip_frame = int(skip_frame)
+        self.max_target_step = None if max_target_step is None else float(max_target_step)
         if abs(self.model.opt.timestep - PHYSICS_DT) > 1e-12:
             raise ValueError(f"{scene} has timestep {self.model.opt.timestep}, expected {PHYSICS_DT}")
 
@@ -120,10 +123,18 @@ class TriFingerSim:
         CausalWorld clips the action to [-1, 1] and maps it affinely onto the target range; here the map
         is written into ctrl and MuJoCo clamps ctrl to ctrlrange, which is the same as clipping first.
         The PD law runs inside MuJoCo.
+
+        With `max_target_step` set (not CausalWorld's interface), each target moves at most that far
+        from the previous one per env step; reset and joint-position interventions set the targets to
+        the joints' positions, so the limit holds from the first step.
         """
         ctrl = self.data.ctrl
-        np.multiply(action, _ACTION_SCALE, out=ctrl)
-        ctrl += _ACTION_OFFSET
+        if self.max_target_step is None:
+            np.multiply(action, _ACTION_SCALE, out=ctrl)
+            ctrl += _ACTION_OFFSET
+        else:
+            step = self.max_target_step
+            np.clip(normalized_to_joint_targets(action), ctrl - step, ctrl + step, out=ctrl)
         mujoco.mj_step(self.model, self.data, nstep=self.skip_frame)
 
     def reset(self) -> None:

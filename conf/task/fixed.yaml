@@ -6,6 +6,7 @@ env:
   intervention_space: paper
   skip_frame: 10
   episode_seconds: 10.0
+  max_target_step: null         # rad per env step; null is CausalWorld's interface (targets jump freely)
   observe_context: []           # e.g. [block_mass] for a context-aware run
 stages:
   preliminary: paper_fixed
