@@ -196,9 +196,9 @@ def test_invalid_skip_frame():
         TriFingerSim(skip_frame=0)
 
 
-@pytest.mark.parametrize("step", [0.0, -0.01])
+@pytest.mark.parametrize("step", [0.0, -0.01, "0.03"])
 def test_invalid_max_target_step(step):
-    with pytest.raises(ValueError, match=rf"max_target_step must be positive .* got {step}"):
+    with pytest.raises(ValueError, match=rf"max_target_step must be positive .* got {step!r}"):
         TriFingerSim(max_target_step=step)
 
 

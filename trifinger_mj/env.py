@@ -38,7 +38,7 @@ class TriFingerEnv(gym.Env):
         skip_frame: physics steps (4 ms each) per env step; 10 gives CausalWorld's 25 Hz.
         episode_seconds: simulated seconds per episode (10 in CausalWorld).
         max_target_step: if set, each joint target moves at most this many rad per env step (not
-            CausalWorld's interface: it makes the motors' full-torque strikes impossible; docs/learning.md).
+            CausalWorld's interface: it bounds how fast the joints swing; docs/learning.md).
         intervention_space: "A", "B", "A_B", "paper" or a mapping of variable -> [low, high].
         distribution: sampled at every reset; a name from assets/spaces.yaml, a mapping, or None (defaults only).
         observe_context: hidden variables appended to the observation (context-aware), e.g. ("block_mass",).

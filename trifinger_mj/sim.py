@@ -7,6 +7,7 @@ floor-relative observation.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from numbers import Real
 
 import mujoco
 import numpy as np
@@ -65,7 +66,7 @@ class TriFingerSim:
     def __init__(self, skip_frame: int = 10, scene: str = "scene.xml", max_target_step: float | None = None) -> None:
         if not isinstance(skip_frame, (int, np.integer)) or skip_frame < 1:
             raise ValueError(f"skip_frame must be a positive integer, got {skip_frame!r}")
-        if max_target_step is not None and not max_target_step > 0:
+        if max_target_step is not None and not (isinstance(max_target_step, Real) and max_target_step > 0):
             raise ValueError(f"max_target_step must be positive (rad per env step) or None, got {max_target_step!r}")
         self.model = mujoco.MjModel.from_xml_path(str(asset(scene)))
         self.data = mujoco.MjData(self.model)
