@@ -83,6 +83,14 @@ def test_small_presets_keep_each_tasks_stages():
     assert composed(["+experiment=small/pretrain_grasp"]).task.stages["advanced"] == "paper_fixed"
 
 
+def test_rate_limited_quickstart_is_the_quickstart_plus_the_limit():
+    plain, limited = composed(["+experiment=quickstart"]), composed(["+experiment=quickstart_rate_limited"])
+    assert plain.task.env["max_target_step"] is None and limited.task.env["max_target_step"] == 0.03
+    assert {**limited.task.env, "max_target_step": None} == dict(plain.task.env)
+    assert (limited.task.stages, limited.agent, limited.total_steps, limited.eval) == (
+        plain.task.stages, plain.agent, plain.total_steps, plain.eval)
+
+
 def run_cli(args, cwd, check=True):
     result = subprocess.run([sys.executable, "-m", "trifinger_mj.train", *args], cwd=cwd, capture_output=True,
                             text=True, timeout=300)
