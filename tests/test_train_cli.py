@@ -1,6 +1,7 @@
 """The Hydra entry point: every config option composes, bad configs fail early, runs and sweeps land where
 documented, and the joblib and submitit launchers work on this machine."""
 
+import dataclasses
 import itertools
 import subprocess
 import sys
@@ -83,12 +84,16 @@ def test_small_presets_keep_each_tasks_stages():
     assert composed(["+experiment=small/pretrain_grasp"]).task.stages["advanced"] == "paper_fixed"
 
 
-def test_rate_limited_quickstart_is_the_quickstart_plus_the_limit():
-    plain, limited = composed(["+experiment=quickstart"]), composed(["+experiment=quickstart_rate_limited"])
-    assert plain.task.env["max_target_step"] is None and limited.task.env["max_target_step"] == 0.03
-    assert {**limited.task.env, "max_target_step": None} == dict(plain.task.env)
-    assert (limited.task.stages, limited.agent, limited.total_steps, limited.eval) == (
-        plain.task.stages, plain.agent, plain.total_steps, plain.eval)
+def test_quickstart_is_the_causalworld_actions_preset_plus_the_rate_limit_and_lr_schedule():
+    base, quick = composed(["+experiment=quickstart_causalworld_actions"]), composed(["+experiment=quickstart"])
+    assert base.task.env["max_target_step"] is None and quick.task.env["max_target_step"] == 0.03
+    assert {**quick.task.env, "max_target_step": None} == dict(base.task.env)
+    assert (base.agent.lr, base.agent.lr_final) == (3e-4, None)
+    assert (quick.agent.lr, quick.agent.lr_final) == (1e-3, 1e-4)
+    assert dataclasses.replace(quick.agent, lr=3e-4, lr_final=None) == base.agent
+    assert (quick.task.stages, quick.total_steps, quick.eval) == (base.task.stages, base.total_steps, base.eval)
+    # The fine-tuning targets keep CausalWorld's interface, so their pre-training does too.
+    assert composed(["+experiment=small/pretrain_fixed"]).task.env["max_target_step"] is None
 
 
 def run_cli(args, cwd, check=True):

@@ -74,7 +74,7 @@ def load_policy(source: str | Path, device: str = "cpu") -> tuple[SAC, TrainConf
     return agent, config, path
 
 
-STRIKE_SECONDS = 0.5  # the trace summary's early window: about how long the quickstart's agents strike
+STRIKE_SECONDS = 0.5  # the trace summary's early window: how long a strike (on CausalWorld's actions) lasts
 
 
 def trace_summary(trace: list[dict[str, float]], env: TriFingerEnv) -> str:

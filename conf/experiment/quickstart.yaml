@@ -1,23 +1,17 @@
 # @package _global_
-# The preliminary task (Table 1: fixed block, fixed goal) from scratch on a laptop CPU.
+# The preliminary task (Table 1: fixed block, fixed goal) from scratch on a laptop CPU, within the hour.
 # python -m trifinger_mj.train +experiment=quickstart
-# Two changes to the training set-up, none to the task (docs/learning.md):
-# - 5 s episodes (125 steps at 25 Hz) instead of 10 s: measured to learn about twice as fast;
-# - training starts jittered by up to 0.02 rad per joint (paper_fixed_jitter): a policy trained on the one
-#   fixed start learns one open-loop trajectory and fails under the evaluation's 0.02 rad start noise.
-# Evaluation is the paper's fixed task, with the fixed task's start-pose noise (task.eval_joint_noise).
+# quickstart_causalworld_actions (5 s episodes, jittered starts, cpu_fast) plus two changes; the reward,
+# observation and success measure stay the paper's (docs/learning.md, "The quickstart"):
+# - each joint target moves at most 0.03 rad per env step (0.75 rad/s), which CausalWorld does not limit:
+#   without it the agents learn a full-torque strike whose outcome is chaotic; with it, a push that steers;
+# - the learning rate falls linearly from 1e-3 to 1e-4 over the run: a faster climb, and a steadier end.
 defaults:
-  - override /task: fixed
-  - override /curriculum: none
-  - override /transfer: none
-  - override /agent: cpu_fast
+  - /experiment/quickstart_causalworld_actions
+  - _self_
 task:
   env:
-    episode_seconds: 5.0
-  stages:
-    advanced: paper_fixed_jitter
-total_steps: 800000
-checkpoint_every: 20000
-eval:
-  every: 20000
-  episodes: 30
+    max_target_step: 0.03
+agent:
+  lr: 0.001
+  lr_final: 0.0001

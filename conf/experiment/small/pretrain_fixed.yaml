@@ -1,5 +1,6 @@
 # @package _global_
-# Within-task pre-training at CPU scale: the quickstart run (fixed task, 5 s episodes, jittered starts,
-# CPU-fast SAC). Its run directory, or its checkpoints/best.pt, is the transfer.source of small/finetune.
+# Within-task pre-training at CPU scale: the fixed push on CausalWorld's action interface, as the target
+# tasks have it (quickstart_causalworld_actions: 5 s episodes, jittered starts, CPU-fast SAC). Its run
+# directory, or its checkpoints/best.pt, is the transfer.source of small/finetune.
 defaults:
-  - /experiment/quickstart
+  - /experiment/quickstart_causalworld_actions
