@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -11,7 +12,7 @@ import pytest
 import torch
 
 from trifinger_mj.agent import PRESETS, SAC, Actor, ReplayBuffer, SACConfig, TwinQ, from_preset, resolve_device
-from trifinger_mj.agent.sac import actor_loss, critic_loss, polyak_update, td_target, temperature_loss
+from trifinger_mj.agent.sac import adam_step, actor_loss, critic_loss, polyak_update, td_target, temperature_loss
 
 CPU = SACConfig(device="cpu", hidden_sizes=(32, 32), batch_size=16, buffer_size=1000)
 
@@ -149,6 +150,31 @@ def test_polyak_update_moves_target_by_tau():
     polyak_update(target, online, tau=0.25)
     torch.testing.assert_close(target[0], torch.full((3,), 0.25))
     torch.testing.assert_close(target[1], torch.full((2,), 1.5))
+
+
+@pytest.mark.parametrize("options", [{}, {"amsgrad": True}, {"weight_decay": 0.1}])
+def test_adam_step_is_torchs_fused_adam_step_bit_for_bit(options):
+    """Through the first step, a learning-rate change and a state reload, with torch's fallbacks."""
+    torch.manual_seed(0)
+    ours = [torch.nn.Parameter(torch.randn(3, 4)), torch.nn.Parameter(torch.randn(4))]
+    theirs = [torch.nn.Parameter(p.detach().clone()) for p in ours]
+    opt_ours = torch.optim.Adam(ours, lr=1e-2, fused=True, **options)
+    opt_theirs = torch.optim.Adam(theirs, lr=1e-2, fused=True, **options)
+    for step in range(6):
+        grads = [torch.randn_like(p) for p in ours]
+        for params, grad in ((ours, grads), (theirs, grads)):
+            for p, g in zip(params, grad):
+                p.grad = g.clone()
+        if step == 2:
+            for opt in (opt_ours, opt_theirs):
+                opt.param_groups[0]["lr"] = 3e-3
+        if step == 4:
+            opt_ours.load_state_dict(copy.deepcopy(opt_theirs.state_dict()))  # a load shares tensors
+        adam_step(opt_ours)
+        opt_theirs.step()
+        for a, b in zip(ours, theirs):
+            assert torch.equal(a, b), step
+    assert torch.equal(opt_ours.state[ours[0]]["step"], opt_theirs.state[theirs[0]]["step"])
 
 
 # --- the agent -----------------------------------------------------------------------------------

@@ -61,10 +61,10 @@ class Actor(nn.Module):
         noise = torch.randn_like(mean)
         pre_tanh = torch.addcmul(mean, log_std.exp(), noise)
         # log pi = log N(u; mean, std) - sum log(1 - tanh(u)^2), and log(1 - tanh(u)^2) is
-        # 2 (log 2 - u - softplus(-2u)), which stays finite where tanh(u) rounds to +-1. The constants
-        # and the noise term carry no gradient and stay out of the autograd graph's elementwise ops.
-        log_prob = (2.0 * (pre_tanh + F.softplus(-2.0 * pre_tanh)) - log_std).sum(-1)
-        log_prob = log_prob - (0.5 * noise.square().sum(-1) + self.log_prob_offset)
+        # 2 (log 2 - u - softplus(-2u)), which stays finite where tanh(u) rounds to +-1. The Gaussian's
+        # -noise^2 / 2 is one fused multiply-add; the constants are one subtraction after the sum.
+        log_prob = (2.0 * (pre_tanh + F.softplus(-2.0 * pre_tanh)) - log_std).addcmul_(noise, noise, value=-0.5)
+        log_prob = log_prob.sum(-1) - self.log_prob_offset
         action = torch.tanh(pre_tanh) * self.action_scale + self.action_bias
         return action, log_prob
 

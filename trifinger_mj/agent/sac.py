@@ -13,6 +13,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from trifinger_mj.agent.config import SACConfig
 from trifinger_mj.agent.networks import Actor, TwinQ
@@ -43,8 +44,9 @@ def td_target(
 
 
 def critic_loss(q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Half the sum over both Q networks of their mean squared TD error (SB3's scaling)."""
-    return 0.5 * (q - target).square().mean(1).sum()
+    """Half the sum over both Q networks of their mean squared TD error (SB3's scaling), which is the
+    mean over both: one fused op, where the written-out form costs five and their backward passes."""
+    return F.mse_loss(q, target.expand_as(q))
 
 
 def actor_loss(log_prob: torch.Tensor, q_pi: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
@@ -54,13 +56,48 @@ def actor_loss(log_prob: torch.Tensor, q_pi: torch.Tensor, alpha: torch.Tensor) 
 
 def temperature_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: float) -> torch.Tensor:
     """-log(alpha) (log pi + target entropy): alpha rises while the entropy is below target."""
-    return -(log_alpha * (log_prob.detach() + target_entropy)).mean()
+    return -log_alpha * (log_prob.detach().mean() + target_entropy)
 
 
 def polyak_update(target: list[torch.Tensor], online: list[torch.Tensor], tau: float) -> None:
     """target <- target + tau (online - target), all tensors in one fused call."""
     with torch.no_grad():
         torch._foreach_lerp_(target, online, tau)
+
+
+def adam_step(optimizer: torch.optim.Adam) -> None:
+    """``optimizer.step()`` for a fused Adam, minus its Python bookkeeping.
+
+    Optimizer.step spends ~0.15 ms per call grouping tensors and running hooks around one fused kernel,
+    2-3 % of an update on this CPU. This makes the same two calls torch does (step counts, then the
+    kernel) on the optimizer's own state, so results are bit-identical and its state_dict, learning-rate
+    changes and checkpoints stay torch's. The first step, which creates the state, and any Adam variant
+    this agent does not build (amsgrad, weight decay, ...) go through torch.
+    """
+    group = optimizer.param_groups[0]
+    params = [p for p in group["params"] if p.grad is not None]
+    plain_fused = group["fused"] and not (group["amsgrad"] or group["maximize"] or group["weight_decay"])
+    if len(optimizer.param_groups) != 1 or not plain_fused or not all(p in optimizer.state for p in params):
+        optimizer.step()
+        return
+    states = [optimizer.state[p] for p in params]
+    steps = [state["step"] for state in states]
+    torch._foreach_add_(steps, 1)
+    torch._fused_adam_(
+        params,
+        [p.grad for p in params],
+        [state["exp_avg"] for state in states],
+        [state["exp_avg_sq"] for state in states],
+        [],
+        steps,
+        lr=group["lr"],
+        beta1=group["betas"][0],
+        beta2=group["betas"][1],
+        weight_decay=0.0,
+        eps=group["eps"],
+        amsgrad=False,
+        maximize=False,
+    )
 
 
 def clear_grads(params: list[torch.Tensor]) -> None:
@@ -190,7 +227,7 @@ class SAC:
         loss_q = critic_loss(q, target)
         clear_grads(self._critic_params)
         loss_q.backward()
-        self.critic_optimizer.step()
+        adam_step(self.critic_optimizer)
 
         # Actor, through the just-updated critic, whose weights need no gradient here; and the temperature,
         # toward the target entropy from the same actions. The two losses share no parameters (alpha is
@@ -201,9 +238,9 @@ class SAC:
         loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
         clear_grads(self._actor_params + [self.log_alpha])
         (loss_pi + loss_alpha if cfg.learn_alpha else loss_pi).backward()
-        self.actor_optimizer.step()
+        adam_step(self.actor_optimizer)
         if cfg.learn_alpha:
-            self.alpha_optimizer.step()
+            adam_step(self.alpha_optimizer)
 
         polyak_update(self._target_params, self._critic_params, cfg.tau)
 
