@@ -302,6 +302,22 @@ def test_benchmark_without_sb3_says_how_to_install_it(monkeypatch, capsys):
     assert "| 1 | " in out and "| - | - |" in out
 
 
+def test_benchmark_profile_splits_an_update_into_parts_and_restores_them(capsys):
+    import re
+
+    from trifinger_mj.bench import sac as bench
+
+    originals = [getattr(owner, name) for owner, name, _ in bench.UPDATE_PARTS]
+    assert bench.main(["--profile", "--threads", "1", "--hidden", "8", "--batch", "8", "--updates", "10"]) == 0
+    out = capsys.readouterr().out
+    rows = dict(re.findall(r"^\| ([^|*]+?) \| ([\d.]+) \| \d+ % \|$", out, re.MULTILINE))
+    assert set(rows) == {part for _, _, part in bench.UPDATE_PARTS} | {"other"}
+    # Every part ran inside the update, and none was counted twice: the remainder is not negative.
+    assert all(float(ms) > 0 for part, ms in rows.items() if part != "other") and float(rows["other"]) >= 0
+    assert re.search(r"matrix products take [\d.]+ ms per update, at [\d.]+ GFLOP/s \(\d+ % of the [\d.]+ GFLOP/s", out)
+    assert [getattr(owner, name) for owner, name, _ in bench.UPDATE_PARTS] == originals
+
+
 # --- devices -------------------------------------------------------------------------------------
 
 

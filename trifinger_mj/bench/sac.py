@@ -1,32 +1,47 @@
 """SAC gradient updates per second: this agent, Stable-Baselines3's SAC, and the machine's matmul ceiling.
 
     python -m trifinger_mj.bench sac [--threads 1,2] [--seconds 8] [--rounds 8] [--hidden 256,256] [--batch 256]
+    python -m trifinger_mj.bench sac --profile [--threads 1] [--updates 200]
 
 Both agents get the same networks, batch, thread count and a filled replay buffer, and every timed
 update includes sampling its batch. The measurements alternate in short rounds and report medians,
-because the machine is shared and a single long run would compare different loads.
+because the machine is shared and a single long run would compare different loads. ``--profile`` shows
+instead where this SAC's update spends its time, part by part and in matrix products.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import importlib.util
 import os
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from trifinger_mj.agent import SAC, ReplayBuffer, SACConfig
+from trifinger_mj.agent import SAC, Actor, ReplayBuffer, SACConfig, TwinQ
+from trifinger_mj.agent import sac as sac_module
+from trifinger_mj.bench.train import PartTimer
 
 OBS_DIM = 56  # the tri-finger pushing observation
 ACT_DIM = 9
 BUFFER_FILL = 20_000
 WARMUP_UPDATES = 5
+# What one update calls, (owner, attribute, part); the rest of SAC.update (TD target, losses, metrics) is "other".
+UPDATE_PARTS = [
+    (ReplayBuffer, "sample", "sample the batch"),
+    (Actor, "sample", "actor forward passes (2)"),
+    (TwinQ, "forward", "critic forward passes (3: target, critic loss, actor loss)"),
+    (torch.Tensor, "backward", "backward passes (2: critic loss; actor and temperature losses)"),
+    (sac_module, "adam_step", "Adam steps (3)"),
+    (sac_module, "polyak_update", "Polyak step"),
+]
+MATMUL_OPS = {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::baddbmm_"}
 
 
 def update_flop(obs_dim: int, act_dim: int, hidden: Sequence[int], batch: int) -> float:
@@ -106,6 +121,51 @@ def ours(hidden: Sequence[int], batch: int, data: dict[str, np.ndarray]) -> Call
     return step
 
 
+@contextlib.contextmanager
+def timed_parts(timer: PartTimer) -> Iterator[None]:
+    """UPDATE_PARTS wrapped in ``timer`` for the duration of the block."""
+    originals = [(owner, name, getattr(owner, name)) for owner, name, _ in UPDATE_PARTS]
+    try:
+        for (owner, name, part), (_, _, function) in zip(UPDATE_PARTS, originals):
+            setattr(owner, name, timer.wrap(function, part))
+        yield
+    finally:
+        for owner, name, function in originals:
+            setattr(owner, name, function)
+
+
+def profile_update(hidden: Sequence[int], batch: int, data: dict[str, np.ndarray], updates: int) -> None:
+    """Print each part's exclusive share of an update, then the matrix products' share under torch.profiler."""
+    step = ours(hidden, batch, data)
+    timer = PartTimer()
+    with timed_parts(timer):
+        start = time.perf_counter()
+        for _ in range(updates):
+            step()
+        total = time.perf_counter() - start
+    print(f"| part | ms per update | share |\n|---|---|---|")
+    for part, seconds in [*timer.seconds.items(), ("other", total - sum(timer.seconds.values()))]:
+        print(f"| {part} | {1e3 * seconds / updates:.2f} | {100 * seconds / total:.0f} % |")
+    print(f"| **update** | **{1e3 * total / updates:.2f}** | |")
+
+    profiled = max(updates // 5, 5)
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+        for _ in range(profiled):
+            step()
+    events = prof.key_averages()
+    matmul_us = sum(e.self_cpu_time_total for e in events if e.key in MATMUL_OPS)
+    all_us = sum(e.self_cpu_time_total for e in events)
+    gflops = update_flop(OBS_DIM, ACT_DIM, hidden, batch) * profiled / (matmul_us * 1e-6) / 1e9
+    ceiling = matmul_gflops(max(max(hidden), batch), 1.0)
+    matmul_ms = 1e-3 * matmul_us / profiled
+    update_ms = 1e3 * total / updates
+    print(f"\ntorch.profiler, {profiled} updates: matrix products take {matmul_ms:.2f} ms per update, at "
+          f"{gflops:.1f} GFLOP/s ({100 * gflops / ceiling:.0f} % of the {ceiling:.1f} GFLOP/s ceiling measured "
+          f"right after): {100 * matmul_ms / update_ms:.0f} % of the unprofiled update above, and "
+          f"{100 * matmul_us / all_us:.0f} % of the profiled CPU time (the profiler's own cost per operation "
+          f"inflates the rest). Everything else: {update_ms - matmul_ms:.2f} ms per update")
+
+
 def stable_baselines3(hidden: Sequence[int], batch: int, data: dict[str, np.ndarray]) -> Callable[[], None]:
     """One sample-and-update step of SB3's SAC with the same networks (SB3 is the `bench` extra)."""
     from stable_baselines3 import SAC as SB3SAC
@@ -152,6 +212,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--hidden", default="256,256", help="hidden layer widths of actor and critics")
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--no-sb3", action="store_true", help="measure this SAC only")
+    parser.add_argument("--profile", action="store_true", help="where this SAC's update spends its time")
+    parser.add_argument("--updates", type=int, default=200, help="updates timed by --profile")
     args = parser.parse_args(argv)
     threads = [int(t) for t in args.threads.split(",")]
     hidden = [int(h) for h in args.hidden.split(",")]
@@ -159,6 +221,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     torch.manual_seed(0)
     data = random_transitions(BUFFER_FILL)
+    if args.profile:
+        for n in threads:
+            torch.set_num_threads(n)
+            print(f"\nOne update of this SAC, {n} thread(s): obs {OBS_DIM}, act {ACT_DIM}, hidden {hidden}, "
+                  f"batch {args.batch}, learned temperature; {args.updates} updates, exclusive time per part\n")
+            profile_update(hidden, args.batch, data, args.updates)
+        return 0
     flop = update_flop(OBS_DIM, ACT_DIM, hidden, args.batch)
     ceiling_size = max(max(hidden), args.batch)
     print(
