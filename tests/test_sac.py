@@ -311,9 +311,9 @@ def test_benchmark_profile_splits_an_update_into_parts_and_restores_them(capsys)
     assert bench.main(["--profile", "--threads", "1", "--hidden", "8", "--batch", "8", "--updates", "10"]) == 0
     out = capsys.readouterr().out
     rows = dict(re.findall(r"^\| ([^|*]+?) \| ([\d.]+) \| \d+ % \|$", out, re.MULTILINE))
-    assert set(rows) == {part for _, _, part in bench.UPDATE_PARTS} | {"other"}
+    assert set(rows) == {part for _, _, part in bench.UPDATE_PARTS} | {bench.OTHER_PART}
     # Every part ran inside the update, and none was counted twice: the remainder is not negative.
-    assert all(float(ms) > 0 for part, ms in rows.items() if part != "other") and float(rows["other"]) >= 0
+    assert all(float(ms) > 0 for ms in rows.values())
     assert re.search(r"matrix products take [\d.]+ ms per update, at [\d.]+ GFLOP/s \(\d+ % of the [\d.]+ GFLOP/s", out)
     assert [getattr(owner, name) for owner, name, _ in bench.UPDATE_PARTS] == originals
 

@@ -1,7 +1,7 @@
 """SAC gradient updates per second: this agent, Stable-Baselines3's SAC, and the machine's matmul ceiling.
 
     python -m trifinger_mj.bench sac [--threads 1,2] [--seconds 8] [--rounds 8] [--hidden 256,256] [--batch 256]
-    python -m trifinger_mj.bench sac --profile [--threads 1] [--updates 200]
+    python -m trifinger_mj.bench sac --profile [--threads 1,2] [--updates 200]
 
 Both agents get the same networks, batch, thread count and a filled replay buffer, and every timed
 update includes sampling its batch. The measurements alternate in short rounds and report medians,
@@ -32,7 +32,7 @@ OBS_DIM = 56  # the tri-finger pushing observation
 ACT_DIM = 9
 BUFFER_FILL = 20_000
 WARMUP_UPDATES = 5
-# What one update calls, (owner, attribute, part); the rest of SAC.update (TD target, losses, metrics) is "other".
+# What one update calls, (owner, attribute, part); the rest of SAC.update is OTHER_PART.
 UPDATE_PARTS = [
     (ReplayBuffer, "sample", "sample the batch"),
     (Actor, "sample", "actor forward passes (2)"),
@@ -41,6 +41,7 @@ UPDATE_PARTS = [
     (sac_module, "adam_step", "Adam steps (3)"),
     (sac_module, "polyak_update", "Polyak step"),
 ]
+OTHER_PART = "other (TD target, losses, metrics)"
 MATMUL_OPS = {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::baddbmm_"}
 
 
@@ -143,8 +144,8 @@ def profile_update(hidden: Sequence[int], batch: int, data: dict[str, np.ndarray
         for _ in range(updates):
             step()
         total = time.perf_counter() - start
-    print(f"| part | ms per update | share |\n|---|---|---|")
-    for part, seconds in [*timer.seconds.items(), ("other", total - sum(timer.seconds.values()))]:
+    print("| part | ms per update | share |\n|---|---|---|")
+    for part, seconds in [*timer.seconds.items(), (OTHER_PART, total - sum(timer.seconds.values()))]:
         print(f"| {part} | {1e3 * seconds / updates:.2f} | {100 * seconds / total:.0f} % |")
     print(f"| **update** | **{1e3 * total / updates:.2f}** | |")
 
@@ -215,6 +216,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--profile", action="store_true", help="where this SAC's update spends its time")
     parser.add_argument("--updates", type=int, default=200, help="updates timed by --profile")
     args = parser.parse_args(argv)
+    for name, value in (("--updates", args.updates), ("--rounds", args.rounds), ("--seconds", args.seconds)):
+        if value <= 0:
+            parser.error(f"{name} {value}: must be positive")
     threads = [int(t) for t in args.threads.split(",")]
     hidden = [int(h) for h in args.hidden.split(",")]
     slot = args.seconds / args.rounds
