@@ -177,6 +177,18 @@ def test_adam_step_is_torchs_fused_adam_step_bit_for_bit(options):
     assert torch.equal(opt_ours.state[ours[0]]["step"], opt_theirs.state[theirs[0]]["step"])
 
 
+def test_adam_step_steps_through_torch_where_the_private_kernel_is_gone(monkeypatch):
+    param = torch.nn.Parameter(torch.ones(3))
+    optimizer = torch.optim.Adam([param], lr=0.1, fused=True)
+    param.grad = torch.ones(3)
+    optimizer.step()  # the state exists: adam_step would take its direct path
+    monkeypatch.delattr(torch, "_fused_adam_")
+    calls = []
+    monkeypatch.setattr(optimizer, "step", lambda: calls.append(1))
+    adam_step(optimizer)
+    assert calls == [1]
+
+
 # --- the agent -----------------------------------------------------------------------------------
 
 

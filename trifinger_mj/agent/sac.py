@@ -76,14 +76,16 @@ def adam_step(optimizer: torch.optim.Adam) -> None:
     """
     group = optimizer.param_groups[0]
     params = [p for p in group["params"] if p.grad is not None]
+    kernel = getattr(torch, "_fused_adam_", None)  # private: should a torch version drop it, step through torch
     plain_fused = group["fused"] and not (group["amsgrad"] or group["maximize"] or group["weight_decay"])
-    if len(optimizer.param_groups) != 1 or not plain_fused or not all(p in optimizer.state for p in params):
+    ready = kernel is not None and len(optimizer.param_groups) == 1 and all(p in optimizer.state for p in params)
+    if not (ready and plain_fused):
         optimizer.step()
         return
     states = [optimizer.state[p] for p in params]
     steps = [state["step"] for state in states]
     torch._foreach_add_(steps, 1)
-    torch._fused_adam_(
+    kernel(
         params,
         [p.grad for p in params],
         [state["exp_avg"] for state in states],
