@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from trifinger_mj.agent import PRESETS, SAC, Actor, ReplayBuffer, SACConfig, TwinQ, from_preset, resolve_device
-from trifinger_mj.agent.sac import adam_step, actor_loss, critic_loss, polyak_update, td_target, temperature_loss
+from trifinger_mj.agent.sac import actor_loss, adam_step, critic_loss, polyak_update, td_target, temperature_loss
 
 CPU = SACConfig(device="cpu", hidden_sizes=(32, 32), batch_size=16, buffer_size=1000)
 
