@@ -78,11 +78,10 @@ def adam_step(optimizer: torch.optim.Adam) -> None:
     params = [p for p in group["params"] if p.grad is not None]
     kernel = getattr(torch, "_fused_adam_", None)  # private: should a torch version drop it, step through torch
     plain_fused = group["fused"] and not (group["amsgrad"] or group["maximize"] or group["weight_decay"])
-    ready = kernel is not None and len(optimizer.param_groups) == 1 and all(p in optimizer.state for p in params)
-    if not (ready and plain_fused):
+    states = [optimizer.state.get(p) for p in params]  # .get: the state is a defaultdict
+    if kernel is None or len(optimizer.param_groups) != 1 or not plain_fused or not all(states):
         optimizer.step()
         return
-    states = [optimizer.state[p] for p in params]
     steps = [state["step"] for state in states]
     torch._foreach_add_(steps, 1)
     kernel(
