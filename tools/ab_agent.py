@@ -20,8 +20,7 @@ from pathlib import Path
 
 import torch
 
-from trifinger_mj.agent import ReplayBuffer
-from trifinger_mj.bench.sac import ACT_DIM, BUFFER_FILL, OBS_DIM, random_transitions, rate
+from trifinger_mj.bench.sac import ACT_DIM, BUFFER_FILL, OBS_DIM, random_transitions, rate, sample_and_update
 
 ROOT = Path(__file__).resolve().parents[1]
 ALIAS = "trifinger_mj_at_rev"
@@ -50,20 +49,9 @@ def import_agent_at(rev: str, into: Path):
 
 
 def update_step(agent_module, hidden: tuple[int, ...], batch: int):
-    data = random_transitions(BUFFER_FILL)
     torch.manual_seed(0)
     config = agent_module.SACConfig(hidden_sizes=hidden, batch_size=batch, device="cpu")
-    agent = agent_module.SAC(OBS_DIM, ACT_DIM, config)
-    buffer = ReplayBuffer(BUFFER_FILL, OBS_DIM, ACT_DIM, seed=0)
-    dones = data["dones"].astype(bool)
-    buffer.add(data["obs"], data["actions"], data["rewards"], data["next_obs"], dones, dones)
-
-    def step() -> None:
-        agent.update(buffer.sample(batch))
-
-    for _ in range(5):
-        step()
-    return step
+    return sample_and_update(agent_module.SAC(OBS_DIM, ACT_DIM, config), batch, random_transitions(BUFFER_FILL))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,13 +12,12 @@ instead where this SAC's update spends its time, part by part and in matrix prod
 from __future__ import annotations
 
 import argparse
-import contextlib
 import functools
 import importlib.util
 import os
 import statistics
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -109,7 +108,12 @@ def random_transitions(n: int, seed: int = 0) -> dict[str, np.ndarray]:
 
 def ours(hidden: Sequence[int], batch: int, data: dict[str, np.ndarray]) -> Callable[[], None]:
     """One sample-and-update step of this SAC (learned temperature, like SB3's default)."""
-    agent = SAC(OBS_DIM, ACT_DIM, SACConfig(hidden_sizes=tuple(hidden), batch_size=batch, device="cpu"))
+    config = SACConfig(hidden_sizes=tuple(hidden), batch_size=batch, device="cpu")
+    return sample_and_update(SAC(OBS_DIM, ACT_DIM, config), batch, data)
+
+
+def sample_and_update(agent: SAC, batch: int, data: dict[str, np.ndarray]) -> Callable[[], None]:
+    """A warmed-up step that samples ``batch`` transitions of ``data`` and updates ``agent`` on them."""
     buffer = ReplayBuffer(BUFFER_FILL, OBS_DIM, ACT_DIM, seed=0)
     dones = data["dones"].astype(bool)
     buffer.add(data["obs"], data["actions"], data["rewards"], data["next_obs"], dones, dones)
@@ -122,24 +126,11 @@ def ours(hidden: Sequence[int], batch: int, data: dict[str, np.ndarray]) -> Call
     return step
 
 
-@contextlib.contextmanager
-def timed_parts(timer: PartTimer) -> Iterator[None]:
-    """UPDATE_PARTS wrapped in ``timer`` for the duration of the block."""
-    originals = [(owner, name, getattr(owner, name)) for owner, name, _ in UPDATE_PARTS]
-    try:
-        for (owner, name, part), (_, _, function) in zip(UPDATE_PARTS, originals):
-            setattr(owner, name, timer.wrap(function, part))
-        yield
-    finally:
-        for owner, name, function in originals:
-            setattr(owner, name, function)
-
-
 def profile_update(hidden: Sequence[int], batch: int, data: dict[str, np.ndarray], updates: int) -> None:
     """Print each part's exclusive share of an update, then the matrix products' share under torch.profiler."""
     step = ours(hidden, batch, data)
     timer = PartTimer()
-    with timed_parts(timer):
+    with timer.patched(UPDATE_PARTS):
         start = time.perf_counter()
         for _ in range(updates):
             step()

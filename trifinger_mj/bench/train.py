@@ -13,12 +13,13 @@ itself (bookkeeping, rolling statistics), the difference to the wall time.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import functools
 import tempfile
 import time
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 from trifinger_mj import training
 from trifinger_mj.agent import SAC, ReplayBuffer
@@ -74,6 +75,18 @@ class PartTimer:
 
         return timed
 
+    @contextlib.contextmanager
+    def patched(self, parts: Sequence[tuple[object, str, str]]) -> Iterator[None]:
+        """Each (owner, attribute, part) replaced by its timed wrapper for the duration of the block."""
+        originals = [(owner, name, getattr(owner, name)) for owner, name, _ in parts]
+        try:
+            for (owner, name, part), (_, _, function) in zip(parts, originals):
+                setattr(owner, name, self.wrap(function, part))
+            yield
+        finally:
+            for owner, name, function in originals:
+                setattr(owner, name, function)
+
 
 def compose(overrides: Sequence[str]) -> training.TrainConfig:
     """The typed config `python -m trifinger_mj.train OVERRIDES` would run."""
@@ -91,17 +104,10 @@ def compose(overrides: Sequence[str]) -> training.TrainConfig:
 def profile(config: training.TrainConfig) -> tuple[float, PartTimer]:
     """Train `config` in a temporary folder with every part timed; returns the wall time and the timer."""
     timer = PartTimer()
-    originals = [(owner, name, getattr(owner, name)) for owner, name, _ in PARTS]
-    for (owner, name, part), (_, _, function) in zip(PARTS, originals):
-        setattr(owner, name, timer.wrap(function, part))
-    try:
-        with tempfile.TemporaryDirectory() as run_dir:
-            start = time.perf_counter()
-            training.train(config, run_dir)
-            wall = time.perf_counter() - start
-    finally:
-        for owner, name, function in originals:
-            setattr(owner, name, function)
+    with timer.patched(PARTS), tempfile.TemporaryDirectory() as run_dir:
+        start = time.perf_counter()
+        training.train(config, run_dir)
+        wall = time.perf_counter() - start
     return wall, timer
 
 
