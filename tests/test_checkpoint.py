@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -135,6 +137,35 @@ def test_a_bad_later_part_leaves_earlier_parts_untouched(tmp_path):
     with pytest.raises(ValueError, match=r"'critic'.*out_bias has shape \[3, 1\] in the file but \[2, 1\]"):
         load(tmp_path / "broken.pt", fresh, ("actor", "critic"))
     assert_same(snapshot(fresh), before)
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda d: d["parts"]["rng"].update(torch=torch.zeros(3, dtype=torch.uint8)), r"part 'rng' is malformed"),
+        (lambda d: d["parts"]["counters"].pop("updates"), r"part 'counters' is malformed \(KeyError"),
+        (lambda d: d["parts"]["counters"].update(updates=-1), r"holds updates=-1, not a count"),
+        (lambda d: d["parts"]["critic_optimizer"]["state"][0].update(exp_avg=[0.0]), r"exp_avg of parameter 0 is a list"),
+        (lambda d: d["parts"]["actor"].update({"net.0.bias": 0.5}), r"net.0.bias is a float, not a tensor"),
+        (lambda d: d.pop("meta"), r"damaged trifinger_mj.sac checkpoint: its 'meta' entry"),
+    ],
+)
+def test_a_malformed_part_fails_before_anything_is_copied(tmp_path, damage, message):
+    source, _ = trained_agent(seed=1)
+    save(tmp_path / "ckpt.pt", source)
+    data = torch.load(tmp_path / "ckpt.pt", weights_only=True)
+    damage(data)
+    torch.save(data, tmp_path / "broken.pt")
+    agent, _ = trained_agent(seed=2, updates=2)
+    before, updates = snapshot(agent), agent.num_updates
+    adam_before = copy.deepcopy(agent.critic_optimizer.state_dict())
+    rng_before = torch.get_rng_state()
+    with pytest.raises(ValueError, match=message):
+        load(tmp_path / "broken.pt", agent, RESUME)
+    assert_same(snapshot(agent), before)
+    assert agent.num_updates == updates and torch.equal(torch.get_rng_state(), rng_before)
+    state = agent.critic_optimizer.state_dict()["state"]
+    assert all(torch.equal(state[i]["exp_avg"], adam_before["state"][i]["exp_avg"]) for i in state)
 
 
 def test_unknown_missing_and_unreadable(tmp_path):

@@ -7,8 +7,8 @@ A file is one plain dict (tensors, numbers, strings, lists, dicts), readable wit
      "meta": {"obs_dim", "act_dim", "hidden_sizes", "config", "torch"},
      "parts": {part name: its state}, "extra": whatever plain data the caller passed}
 
-``load`` checks every requested part against the agent before it copies anything, so a checkpoint that
-does not fit raises and leaves the agent as it was.
+``load`` checks every requested part against the agent before it copies anything (shapes, entry types,
+counters, RNG states), so a checkpoint that does not fit or is malformed raises and leaves the agent as it was.
 """
 
 from __future__ import annotations
@@ -105,10 +105,17 @@ def load(path: str | os.PathLike, agent: SAC, parts: Iterable[str] = WHOLE_MODEL
     where = f"{path} (saved with {_describe(data['meta'])}; this agent has {_describe(_meta(agent))})"
     saved = data["parts"]
     for part in parts:
-        if part in NETWORK_PARTS:
-            _check_tensors(part, saved[part], _network_state(agent, part), where)
-        elif part in OPTIMIZER_PARTS:
-            _check_optimizer(part, saved[part], getattr(agent, part), where)
+        try:
+            if part in NETWORK_PARTS:
+                _check_tensors(part, saved[part], _network_state(agent, part), where)
+            elif part in OPTIMIZER_PARTS:
+                _check_optimizer(part, saved[part], getattr(agent, part), where)
+            elif part == "counters":
+                _check_counters(saved[part], where)
+            else:
+                _check_rng(saved[part], agent, where)
+        except (KeyError, TypeError, AttributeError, IndexError, RuntimeError) as err:  # a malformed entry
+            raise ValueError(f"checkpoint part {part!r} is malformed ({type(err).__name__}: {err}); {where}") from err
 
     with torch.no_grad():
         for part in parts:
@@ -152,6 +159,9 @@ def _read(path: str | os.PathLike) -> dict:
         raise ValueError(f"{path} is not a {FORMAT} checkpoint (no 'format': {FORMAT!r} entry)")
     if data.get("version") != VERSION:
         raise ValueError(f"{path} has checkpoint version {data.get('version')!r}; this code reads {VERSION}")
+    for key in ("meta", "parts"):
+        if not isinstance(data.get(key), dict):
+            raise ValueError(f"{path} is a damaged {FORMAT} checkpoint: its {key!r} entry is not a dict")
     return data
 
 
@@ -166,7 +176,7 @@ def _meta(agent: SAC) -> dict:
 
 
 def _describe(meta: dict) -> str:
-    return f"obs_dim={meta['obs_dim']}, act_dim={meta['act_dim']}, hidden_sizes={meta['hidden_sizes']}"
+    return ", ".join(f"{key}={meta.get(key, '?')}" for key in ("obs_dim", "act_dim", "hidden_sizes"))
 
 
 def _network_state(agent: SAC, part: str) -> dict[str, torch.Tensor]:
@@ -178,12 +188,16 @@ def _network_state(agent: SAC, part: str) -> dict[str, torch.Tensor]:
 
 
 def _check_tensors(part: str, saved: dict, own: dict[str, torch.Tensor], where: str) -> None:
+    if not isinstance(saved, dict):
+        raise TypeError(f"a {type(saved).__name__} where a dict of tensors belongs")
     if set(saved) != set(own):
         raise ValueError(
             f"checkpoint part {part!r} does not fit: entries {sorted(set(saved) - set(own))} are only in "
             f"the file, {sorted(set(own) - set(saved))} only in the agent; {where}"
         )
     for name, tensor in own.items():
+        if not isinstance(saved[name], torch.Tensor):
+            raise TypeError(f"{name} is a {type(saved[name]).__name__}, not a tensor")
         if tuple(saved[name].shape) != tuple(tensor.shape):
             raise ValueError(
                 f"checkpoint part {part!r} does not fit: {name} has shape {list(saved[name].shape)} in the "
@@ -207,11 +221,31 @@ def _check_optimizer(part: str, saved: dict, optimizer: torch.optim.Optimizer, w
                 f"optimizer has {len(shapes)} parameters; {where}"
             )
         for key, value in entries.items():
+            if not isinstance(value, torch.Tensor):
+                raise TypeError(f"{key} of parameter {index} is a {type(value).__name__}, not a tensor")
             if key != "step" and tuple(value.shape) != shapes[index]:
                 raise ValueError(
                     f"checkpoint part {part!r} does not fit: {key} of parameter {index} has shape "
                     f"{list(value.shape)} in the file but {list(shapes[index])} in the agent; {where}"
                 )
+
+
+def _check_counters(saved: dict, where: str) -> None:
+    updates = saved["updates"]
+    if type(updates) is not int or updates < 0:
+        raise ValueError(f"checkpoint part 'counters' holds updates={updates!r}, not a count; {where}")
+
+
+def _check_rng(saved: dict, agent: SAC, where: str) -> None:
+    """Try the states on scratch generators: torch rejects a bad state only when it is set."""
+    torch.Generator().set_state(saved["torch"])
+    if agent.device.type == "cuda" and "cuda" in saved:
+        own = torch.cuda.get_rng_state(agent.device)
+        if saved["cuda"].dtype != own.dtype or saved["cuda"].shape != own.shape:
+            raise ValueError(
+                f"checkpoint part 'rng' holds a CUDA state of {saved['cuda'].dtype} {list(saved['cuda'].shape)}; "
+                f"this device's is {own.dtype} {list(own.shape)}; {where}"
+            )
 
 
 def _require_plain(value: object, where: str) -> None:
