@@ -75,8 +75,47 @@ def test_state_dict_round_trip_through_a_weights_only_file(tmp_path):
     assert (restored.pos, len(restored)) == (buffer.pos, len(buffer))
     for x, y in zip(restored.sample(16), buffer.sample(16)):
         assert torch.equal(x, y)
-    with pytest.raises(ValueError, match="capacity 8, this buffer 9"):
-        ReplayBuffer(9, 3, 2).load_state_dict(buffer.state_dict())
+
+
+def test_a_state_of_another_capacity_keeps_the_newest_transitions_in_order():
+    buffer = ReplayBuffer(8, 3, 2, seed=3)
+    add_steps(buffer, 0, 11)  # wrapped: slots hold steps 8, 9, 10, 3, ..., 7
+    larger = ReplayBuffer(20, 3, 2)
+    larger.load_state_dict(buffer.state_dict())
+    assert (larger.pos, len(larger)) == (8, 8)
+    assert larger.obs[:8, 0].tolist() == list(range(3, 11))
+    add_steps(larger, 11, 1)
+    assert larger.obs[8, 0].item() == 11
+    smaller = ReplayBuffer(5, 3, 2)
+    smaller.load_state_dict(buffer.state_dict())
+    assert (smaller.pos, len(smaller)) == (0, 5) and smaller.obs[:, 0].tolist() == list(range(6, 11))
+    partial = ReplayBuffer(8, 3, 2)
+    add_steps(partial, 0, 4)
+    grown = ReplayBuffer(10, 3, 2)
+    grown.load_state_dict(partial.state_dict())
+    assert (grown.pos, len(grown)) == (4, 4) and grown.rewards[:4].tolist() == [0.0, 1.0, 2.0, 3.0]
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda s: s.update(size=99), r"size=99"),
+        (lambda s: s.update(obs=s["obs"][:3]), r"'obs' has shape \[3, 3\]; this buffer needs \[8, 3\]"),
+        (lambda s: s.update(generator=torch.zeros(3, dtype=torch.uint8)), "unusable sampler state"),
+    ],
+)
+def test_a_bad_state_fails_and_leaves_the_buffer_as_it_was(damage, message):
+    source = ReplayBuffer(8, 3, 2, seed=3)
+    add_steps(source, 100, 11)
+    state = source.state_dict()
+    damage(state)
+    buffer = ReplayBuffer(8, 3, 2, seed=4)
+    add_steps(buffer, 0, 5)
+    before = [t.clone() for t in (buffer.obs, buffer.rewards)] + [buffer.generator.get_state()]
+    with pytest.raises(ValueError, match=message):
+        buffer.load_state_dict(state)
+    assert (buffer.pos, len(buffer)) == (5, 5)
+    assert all(torch.equal(a, b) for a, b in zip(before, [buffer.obs, buffer.rewards, buffer.generator.get_state()]))
 
 
 def test_single_numpy_transitions_take_the_host_path_and_match_the_general_one():
@@ -92,3 +131,8 @@ def test_single_numpy_transitions_take_the_host_path_and_match_the_general_one()
         torch.testing.assert_close(getattr(fast, name), getattr(general, name), rtol=0, atol=0)
     with pytest.raises(ValueError, match=r"actions has shape \[3\]"):
         fast.add(obs, np.zeros(3, np.float32), 0.0, obs, False, False)
+    with pytest.raises(ValueError, match=r"next_obs has shape \[1\]; expected \[4\]"):
+        fast.add(obs, action, 0.0, np.ones(1, np.float32), False, False)  # numpy would broadcast it
+    with pytest.raises(ValueError, match=r"rewards has shape \[2\]"):
+        fast.add(obs, action, np.zeros(2), obs, False, False)
+    assert (fast.pos, fast.size) == (3, 8)

@@ -104,9 +104,11 @@ class ReplayBuffer:
 
     def _add_one_on_host(self, obs, action, reward, next_obs, terminated, truncated) -> None:
         host, pos = self._host, self.pos
-        if np.shape(action) != host["actions"].shape[1:]:
-            raise ValueError(f"ReplayBuffer.add: actions has shape {list(np.shape(action))}; "
-                             f"expected {list(host['actions'].shape[1:])} for one transition")
+        # numpy would broadcast a wrong-sized row silently (a [1] next_obs fills the whole row).
+        for name, value in (("actions", action), ("rewards", reward), ("next_obs", next_obs)):
+            if tuple(np.shape(value)) != host[name].shape[1:]:
+                raise ValueError(f"ReplayBuffer.add: {name} has shape {list(np.shape(value))}; "
+                                 f"expected {list(host[name].shape[1:])} for one transition")
         host["obs"][pos] = obs
         host["actions"][pos] = action
         host["rewards"][pos] = reward
@@ -133,17 +135,35 @@ class ReplayBuffer:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        if state["capacity"] != self.capacity:
-            raise ValueError(f"replay state has capacity {state['capacity']}, this buffer {self.capacity}")
+        """Restore a state_dict(); raises ValueError, leaving the buffer as it was, if it does not fit.
+
+        A state of another capacity (a resumed run whose length changed) is loaded in the order its
+        transitions were added, keeping the newest ``capacity`` of them.
+        """
+        size, pos, capacity = state["size"], state["pos"], state["capacity"]
+        if not all(type(v) is int for v in (size, pos, capacity)) or not (0 <= size <= capacity and 0 <= pos < capacity):
+            raise ValueError(f"replay state has capacity={capacity!r}, size={size!r} and pos={pos!r}; they must "
+                             "be integers with 0 <= size <= capacity and 0 <= pos < capacity")
         for name, array in self._arrays().items():
-            if state[name].shape[1:] != array.shape[1:]:
+            if tuple(state[name].shape) != (size, *array.shape[1:]):
                 raise ValueError(
-                    f"replay state {name!r} has rows of shape {tuple(state[name].shape[1:])}, "
-                    f"this buffer {tuple(array.shape[1:])}"
+                    f"replay state {name!r} has shape {list(state[name].shape)}; "
+                    f"this buffer needs {[size, *array.shape[1:]]} for its {size} transitions"
                 )
-        for name, array in self._arrays().items():
-            array[: state["size"]] = state[name].to(self.device)
-        self.pos, self.size = state["pos"], state["size"]
+        try:  # a bad generator state is rejected only when set: try it on a scratch generator first
+            torch.Generator(device=self.device).set_state(state["generator"])
+        except (RuntimeError, TypeError) as err:
+            raise ValueError(f"replay state has an unusable sampler state: {err}") from err
+        if capacity == self.capacity:
+            for name, array in self._arrays().items():
+                array[:size] = state[name].to(self.device)
+            self.pos, self.size = pos, size
+        else:
+            kept = min(size, self.capacity)
+            for name, array in self._arrays().items():
+                oldest_first = torch.cat([state[name][pos:size], state[name][:pos]]) if size == capacity else state[name]
+                array[:kept] = oldest_first[size - kept :].to(self.device)
+            self.pos, self.size = kept % self.capacity, kept
         self.generator.set_state(state["generator"])
 
     def _arrays(self) -> dict[str, torch.Tensor]:
