@@ -1,6 +1,7 @@
 """The training loop on tiny budgets: logs, checkpoints, resume, transfer, curricula and the stop conditions."""
 
 import csv
+import dataclasses
 import json
 import os
 import signal
@@ -126,7 +127,19 @@ def test_resuming_with_other_settings_fails_and_more_steps_extend(tmp_path, monk
     monkeypatch.undo()
     with pytest.raises(ValueError, match=r"other settings \(seed: 0 -> 1\)"):
         train(tiny_config(seed=1), tmp_path)
+    bigger = dataclasses.replace(TINY_AGENT, hidden_sizes=(64, 64))  # named as a setting, not a shape error
+    with pytest.raises(ValueError, match=r"other settings \(agent.hidden_sizes: \[32, 32\] -> \[64, 64\]\)"):
+        train(tiny_config(agent=bigger), tmp_path)
     assert train(tiny_config(total_steps=350), tmp_path)["env_steps"] == 350
+
+
+def test_extending_a_run_keeps_its_saved_replay_buffer(tmp_path, monkeypatch, capsys):
+    _interrupt_at(monkeypatch, 100)
+    with pytest.raises(SystemExit):
+        train(tiny_config(save_replay=True), tmp_path)  # buffer capacity min(buffer_size, total_steps) = 300
+    monkeypatch.undo()
+    assert train(tiny_config(save_replay=True, total_steps=400, quiet=False), tmp_path)["env_steps"] == 400
+    assert "replay buffer of capacity 300 loaded into 400 slots (100 transitions kept)" in capsys.readouterr().err
 
 
 def _agent_for(task: TaskConfig) -> SAC:
@@ -159,6 +172,13 @@ def test_whole_and_policy_transfer(tmp_path):
     for a, b in zip(policy.critic.parameters(), fresh_critic):
         torch.testing.assert_close(a, b)  # untouched
     assert not torch.equal(policy.log_alpha, source.log_alpha) or source.log_alpha.item() == 0.0
+
+    env = tiny_task("goal").make_env("advanced")  # a fixed temperature is the run's own, not inherited
+    fixed = SAC.for_spaces(env.observation_space, env.action_space,
+                           dataclasses.replace(TINY_AGENT, alpha=0.001, learn_alpha=False))
+    info = apply_transfer(fixed, TransferConfig("whole", str(tmp_path / "source")))
+    assert info["parts"] == ["actor", "critic", "critic_target"]
+    assert fixed.alpha.item() == pytest.approx(0.001) and source.alpha.item() != pytest.approx(0.001)
 
 
 def test_transfer_run_fine_tunes_and_across_task_from_grasp(tmp_path):

@@ -25,6 +25,7 @@ import torch
 
 from trifinger_mj import interventions as iv
 from trifinger_mj.agent import RESUME, SAC, ReplayBuffer, SACConfig, load, save
+from trifinger_mj.agent.checkpoint import read_extra
 from trifinger_mj.curriculum import STAGE_NAMES, Curriculum, CurriculumConfig
 from trifinger_mj.env import PhysicsError, TriFingerEnv
 from trifinger_mj.evaluation import EvalConfig, run_episodes, summarize
@@ -169,13 +170,14 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
             "best_eval": -1.0, "best_eval_step": 0}
     env.reset(seed=config.seed)
 
+    replay_note = None
     if latest.exists():
-        loaded = load(latest, agent, RESUME)
-        extra = loaded.extra
-        changed = _changed_settings(extra["config"], config_to_dict(config))
+        # Settings first: a changed network size would otherwise surface as a checkpoint shape error.
+        changed = _changed_settings(read_extra(latest)["config"], config_to_dict(config))
         if changed:
             raise ValueError(f"{run_dir} holds a run with other settings ({', '.join(changed)}); "
                              "resume it with its own settings or train into another out_dir")
+        extra = load(latest, agent, RESUME).extra
         loop.update(extra["loop"])
         curriculum.load_state_dict(extra["curriculum"])
         transfer_info = extra["transfer"]
@@ -183,11 +185,16 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
         env.set_distribution(config.task.stages[curriculum.stage_name])
         env.np_random.bit_generator.state = extra["rng"]["env"]
         replay_path = checkpoints / "replay.pt"
-        replay = torch.load(replay_path, weights_only=True) if config.save_replay and replay_path.exists() else None
-        if replay is not None and replay["capacity"] == buffer.capacity:
-            buffer.load_state_dict(replay)
+        if config.save_replay and replay_path.exists():
+            replay = torch.load(replay_path, weights_only=True)
+            buffer.load_state_dict(replay)  # another capacity (total_steps changed) keeps the newest
+            if replay["capacity"] != buffer.capacity:
+                replay_note = (f"replay buffer of capacity {replay['capacity']:,} loaded into {buffer.capacity:,} "
+                               f"slots ({len(buffer):,} transitions kept)")
         else:  # refill before updating again, with the current policy
             loop["warmup_until"] = loop["env_steps"] + cfg.learning_starts
+            replay_note = (f"no saved replay buffer (save_replay={config.save_replay}): "
+                           f"{cfg.learning_starts:,} env steps of collection before updates resume")
         resumed_from = loop["env_steps"]
     else:
         transfer_info = apply_transfer(agent, config.transfer)
@@ -198,6 +205,8 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
     log = RunLog(run_dir, config.total_steps, resume_step=resumed_from, quiet=config.quiet)
     if resumed_from:
         log.message(f"resuming {run_dir} at env step {resumed_from:,} (stage {curriculum.stage_name})")
+        if replay_note:
+            log.message(replay_note)
     elif transfer_info["mode"] != "none":
         log.message(f"{transfer_info['mode']} transfer from {transfer_info['checkpoint']}")
     stop_signal: list[int] = []

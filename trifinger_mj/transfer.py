@@ -1,7 +1,8 @@
 """Transfer: what a new run takes from an earlier one before it starts.
 
 - none:   a fresh agent;
-- whole:  actor, critic (and its target) and temperature, with fresh optimizers (the paper's Figure 2);
+- whole:  actor, critic (and its target) and temperature, with fresh optimizers (the paper's Figure 2); a
+          run with a fixed temperature (``learn_alpha=False``) keeps its own;
 - policy: the actor only; critic and temperature start fresh (Figure 3).
 The source is a run directory (its final checkpoint, else its latest) or a checkpoint file. Within-task
 transfer pre-trains on the fixed task; across-task transfer pre-trains on grasping.
@@ -55,8 +56,11 @@ def apply_transfer(agent: SAC, config: TransferConfig) -> dict:
     if config.mode == "none":
         return {"mode": "none"}
     path = resolve_source(config.source)
+    parts = MODES[config.mode]
+    if not agent.config.learn_alpha:  # a fixed temperature is this run's setting, not something to inherit
+        parts = tuple(p for p in parts if p != "log_alpha")
     try:
-        loaded = load(path, agent, MODES[config.mode])
+        loaded = load(path, agent, parts)
     except ValueError as err:
         raise ValueError(f"transfer.source={config.source!r} does not fit this run ({config.mode} transfer): {err}") from err
     source_steps = int(loaded.counters.get("env_steps", 0))
