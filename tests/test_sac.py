@@ -219,15 +219,17 @@ def test_fixed_temperature_stays_fixed():
 def test_update_never_syncs_with_the_host(monkeypatch):
     agent = SAC(5, 2, CPU)
     batch = filled_buffer().sample(16)
+    agent.update(batch)  # the first update creates Adam's state through Optimizer.step; later ones skip it
 
     def forbidden(*args, **kwargs):
-        raise AssertionError("host sync in the update")
+        raise AssertionError("host sync, or Optimizer.step, in the update")
 
     for name in ("item", "tolist", "numpy", "__bool__", "__float__", "__int__"):
         monkeypatch.setattr(torch.Tensor, name, forbidden)
+    monkeypatch.setattr(torch.optim.Adam, "step", forbidden)  # so the direct fused-Adam path is the one checked
     agent.update(batch)
     monkeypatch.undo()
-    assert agent.metrics()["updates"] == 1.0
+    assert agent.metrics()["updates"] == 2.0
 
 
 def test_metrics_average_since_the_last_call_then_reset():
@@ -344,6 +346,73 @@ def test_auto_device_is_cpu_without_cuda(monkeypatch):
 def test_cuda_graph_on_the_cpu_is_a_clear_error():
     with pytest.raises(ValueError, match="cuda_graph=True needs a CUDA device"):
         SAC(5, 2, SACConfig(device="cpu", cuda_graph=True))
+
+
+class FakeGraph:
+    """Stands in for torch.cuda.CUDAGraph on the CPU: capture runs the update eagerly, replays count."""
+
+    def __init__(self) -> None:
+        self.replays = 0
+
+    def replay(self) -> None:
+        self.replays += 1
+
+
+class FakeStream:
+    def __init__(self, device=None) -> None:
+        pass
+
+    def wait_stream(self, other) -> None:
+        pass
+
+
+def test_cuda_graph_control_flow_with_stand_ins_on_the_cpu(monkeypatch):
+    """Warm-up, one capture on a copy of the batch, then copy-and-replay; shape and lr changes handled."""
+    import contextlib
+
+    captures = []
+
+    @contextlib.contextmanager
+    def capture(graph):
+        captures.append(graph)
+        yield
+
+    monkeypatch.setattr(torch.cuda, "CUDAGraph", FakeGraph)
+    monkeypatch.setattr(torch.cuda, "graph", capture)
+    monkeypatch.setattr(torch.cuda, "Stream", FakeStream)
+    monkeypatch.setattr(torch.cuda, "stream", lambda stream: contextlib.nullcontext())
+    monkeypatch.setattr(torch.cuda, "current_stream", lambda device=None: FakeStream())
+    agent = SAC(5, 2, CPU)
+    agent.config = dataclasses.replace(CPU, cuda_graph=True)  # past the constructor's device check
+    buffer = filled_buffer()
+    batches = [buffer.sample(16) for _ in range(6)]
+    eager_updates = []
+    monkeypatch.setattr(agent, "_update", lambda batch, real=agent._update: (eager_updates.append(batch), real(batch)))
+
+    for batch in batches[:3]:
+        agent.update(batch)
+    assert len(eager_updates) == 3 and agent._graph is None  # GRAPH_WARMUP_UPDATES eager updates
+    agent.update(batches[3])  # captured, on a static copy of the batch, then replayed once
+    assert len(captures) == 1 and agent._graph is captures[0] and captures[0].replays == 1
+    assert eager_updates[3] is agent._graph_batch and eager_updates[3] is not batches[3]
+    assert all(torch.equal(s, b) for s, b in zip(agent._graph_batch, batches[3]))
+    agent.update(batches[4])  # replay only: the fresh batch is copied into the static one
+    assert len(eager_updates) == 4 and captures[0].replays == 2
+    assert all(torch.equal(s, b) for s, b in zip(agent._graph_batch, batches[4]))
+    assert agent.num_updates == 5
+
+    static_before = [t.clone() for t in agent._graph_batch]
+    with pytest.raises(ValueError, match=r"obs is \[8, 5\], captured \[16, 5\]"):
+        agent.update(buffer.sample(8))
+    assert all(torch.equal(s, b) for s, b in zip(agent._graph_batch, static_before))  # nothing half-copied
+
+    agent.set_learning_rate(agent.critic_optimizer.param_groups[0]["lr"])  # unchanged: the graph stays
+    assert agent._graph is captures[0]
+    agent.set_learning_rate(1e-5)  # the graph replays the old rate: discarded, warmed up and captured anew
+    assert agent._graph is None
+    for batch in batches[:4]:
+        agent.update(batch)
+    assert len(captures) == 2 and len(eager_updates) == 8
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")

@@ -201,7 +201,13 @@ class SAC:
         return action[0] if single else action
 
     def set_learning_rate(self, lr: float) -> None:
-        """Set the learning rate of all three optimizers (the train loop follows SACConfig.learning_rate)."""
+        """Set the learning rate of all three optimizers (the train loop follows SACConfig.learning_rate).
+
+        A captured CUDA graph replays the rate it was captured with, so a new rate discards the graph; it
+        is captured again after a few eager updates.
+        """
+        if self._graph is not None and lr != self.critic_optimizer.param_groups[0]["lr"]:
+            self.discard_graph()
         for optimizer in (self.actor_optimizer, self.critic_optimizer, self.alpha_optimizer):
             for group in optimizer.param_groups:
                 group["lr"] = lr
@@ -251,6 +257,12 @@ class SAC:
     def _update_graphed(self, batch: Batch) -> None:
         """Eager warm-up on a side stream, then capture one update on static tensors and replay it."""
         if self._graph is not None:
+            for name, static, fresh in zip(Batch._fields, self._graph_batch, batch):
+                if fresh.shape != static.shape:
+                    raise ValueError(
+                        f"the captured CUDA-graph update takes batches shaped as at capture: {name} is "
+                        f"{list(fresh.shape)}, captured {list(static.shape)}; call discard_graph() to capture anew"
+                    )
             for static, fresh in zip(self._graph_batch, batch):
                 static.copy_(fresh)
             self._graph.replay()
