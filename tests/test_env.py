@@ -59,6 +59,8 @@ def test_skip_frame_and_episode_length():
     env = gym.make("TriFingerPush-v0", skip_frame=3)
     assert env.unwrapped.dt == pytest.approx(0.012)
     assert env.unwrapped.max_episode_steps == 833
+    assert env.unwrapped.metadata["render_fps"] == pytest.approx(1 / 0.012)
+    assert gym.make("TriFingerPush-v0").unwrapped.metadata["render_fps"] == pytest.approx(25.0)
     env = gym.make("TriFingerPush-v0", episode_seconds=2.0)
     assert env.unwrapped.max_episode_steps == 50
 
@@ -111,3 +113,12 @@ def test_block_pushed_by_fingers_moves():
         env.step(rng.uniform(-1, 1, 9).astype(np.float32))
         moved = max(moved, np.linalg.norm(env.unwrapped.sim.block_position - start))
     assert moved > 0.005
+
+
+def test_a_non_finite_action_is_an_error_not_a_silent_zero():
+    env = gym.make("TriFingerPush-v0")
+    env.reset(seed=0)
+    action = np.zeros(9, np.float32)
+    action[4] = np.nan
+    with pytest.raises(ValueError, match=r"action \[0.0, 0.0, 0.0, 0.0, nan.* is not finite"):
+        env.step(action)

@@ -77,10 +77,11 @@ def test_unknown_space_and_distribution_names():
         ({"block_mass": 5.0}, r"block_mass: value 5 is outside the allowed range \[0.015, 0.1\]"),
         ({"block_size": [0.06, 0.06, 0.2]}, r"block_size: value \[0.06, 0.06, 0.2\] is outside the allowed range"),
         ({"joint_positions": [2.0] * 9}, r"joint_positions: value .* is outside the allowed range"),
-        ({"goal_position": [0.3, 0.0, 0.03]}, r"goal_position: value .* is outside the allowed range"),
+        ({"goal_position": [0.3, 0.0, float("nan")]}, r"goal_position: value .* is outside the allowed range"),
         ({"block_mass": "heavy"}, r"block_mass: value 'heavy' is not numeric"),
         ({"block_mass": float("nan")}, r"block_mass: value nan is not finite"),
         ({"goal_size": [0.06] * 3}, r"goal_size is tied to block_size"),
+        ({"goal_position": [0.05, 0.0, 0.2]}, r"goal_position: value .* sets a height this space keeps resting"),
     ],
 )
 def test_bad_interventions_raise_and_change_nothing(values, message):
@@ -170,6 +171,19 @@ def test_untied_goal_size():
     env.unwrapped.do_intervention({"goal_size": [0.06, 0.06, 0.09]})
     np.testing.assert_allclose(env.unwrapped.sim.goal_size, [0.06, 0.06, 0.09])
     np.testing.assert_allclose(env.unwrapped.sim.block_size, 0.065)
+    assert env.unwrapped.sim.goal_position[2] == pytest.approx(FLOOR_HEIGHT + 0.045)  # still on the floor
+    env.reset(seed=1)  # back to the default size, as every other variable
+    np.testing.assert_allclose(env.unwrapped.sim.goal_size, 0.065)
+    assert env.unwrapped.sim.goal_position[2] == pytest.approx(FLOOR_HEIGHT + 0.0325)
+
+
+def test_goal_height_is_kept_when_only_its_yaw_changes():
+    env = gym.make("TriFingerPush-v0", intervention_space="paper")
+    env.reset(seed=0)
+    env.unwrapped.do_intervention({"goal_position": [0.1, 0.0, 0.15]})
+    env.unwrapped.do_intervention({"goal_yaw": 0.5})
+    np.testing.assert_allclose(env.unwrapped.sim.goal_position, [0.1, 0.0, FLOOR_HEIGHT + 0.15], atol=1e-12)
+    assert iv.yaw_of(env.unwrapped.sim.goal_quat_wxyz) == pytest.approx(0.5)
 
 
 def test_mid_episode_intervention_keeps_reward_memory():

@@ -210,3 +210,16 @@ def test_wall_keeps_the_block_in_the_arena():
         sim.step(np.zeros(9))
     assert np.hypot(*sim.block_position[:2]) < 0.242 - 0.0325 + 2e-3
     assert sim.block_position[2] > FLOOR_HEIGHT
+
+
+def test_positions_after_a_step_belong_to_the_new_joint_and_block_state():
+    """mj_step computes positions before it integrates; the sim brings them up to date after."""
+    sim = TriFingerSim()
+    rng = np.random.default_rng(0)
+    fresh = mujoco.MjData(sim.model)
+    for _ in range(20):
+        sim.step(rng.uniform(-1, 1, 9))
+        fresh.qpos[:], fresh.mocap_pos[:], fresh.mocap_quat[:] = sim.data.qpos, sim.data.mocap_pos, sim.data.mocap_quat
+        mujoco.mj_kinematics(sim.model, fresh)
+        np.testing.assert_array_equal(sim.fingertip_positions, fresh.site_xpos[sim._tips])
+        np.testing.assert_array_equal(sim.block_rotation, fresh.xmat[sim._block_body].reshape(3, 3))

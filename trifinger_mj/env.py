@@ -76,6 +76,7 @@ class TriFingerEnv(gym.Env):
         self.set_distribution(distribution)
         self.tie_goal_size = tie_goal_size
         self.dt = self.sim.control_dt
+        self.metadata = {**self.metadata, "render_fps": 1.0 / self.dt}  # 25 at skip_frame 10
         self.episode_seconds = float(episode_seconds)
         self.max_episode_steps = int(round(episode_seconds / self.dt))
 
@@ -97,6 +98,8 @@ class TriFingerEnv(gym.Env):
         self._defaults["block_friction"] = np.array([DEFAULT_BLOCK_FRICTION])
         self._defaults["floor_friction"] = np.array([DEFAULT_FLOOR_FRICTION])
         self._defaults["joint_positions"] = REST_JOINT_POSITIONS
+        if not tie_goal_size:  # an untied goal has a size of its own, back to the default at every reset
+            self._defaults["goal_size"] = self._defaults["block_size"]
 
     # ---------------------------------------------------------------------------------------- API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
@@ -131,6 +134,9 @@ class TriFingerEnv(gym.Env):
         return self._observer(self.sim, self.episode_seconds), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        if not np.isfinite(action).all():  # MuJoCo would zero the controls with only a warning
+            raise ValueError(f"action {np.asarray(action).tolist()} is not finite; actions are 9 numbers, "
+                             "clipped to [-1, 1]")
         self.sim.step(action)
         self._steps += 1
         self._check_physics()

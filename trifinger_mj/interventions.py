@@ -54,6 +54,7 @@ class Range:
         return bool(
             np.all(value[known] >= self.low[known] - tolerance)
             and np.all(value[known] <= self.high[known] + tolerance)
+            and np.all(np.isnan(value[~known]))  # a NaN bound admits only NaN: "resting on the floor"
         )
 
     def covers(self, other: Range) -> bool:
@@ -202,6 +203,9 @@ def validate(values: Mapping[str, Any], allowed: Space, tie_goal_size: bool = Tr
         nan_allowed = np.isnan(allowed[name].low)
         if np.any(np.isnan(value) & ~nan_allowed) or np.any(np.isinf(value)):
             raise ValueError(f"{name}: value {_fmt(value)} is not finite")
+        if np.any(nan_allowed & ~np.isnan(value)):
+            raise ValueError(f"{name}: value {_fmt(value)} sets a height this space keeps resting on the floor "
+                             "(half the goal's height); give NaN there, or use a space with a height range")
         if not allowed[name].contains(value):
             raise ValueError(f"{name}: value {_fmt(value)} is outside the allowed range {allowed[name].describe()}")
         checked[name] = value
@@ -238,8 +242,10 @@ def cylindrical(r: float, theta: float) -> np.ndarray:
 def apply(sim: TriFingerSim, values: Mapping[str, np.ndarray], tie_goal_size: bool = True) -> None:
     """Write validated values into the simulation; variables left out keep their current values.
 
-    A block whose size changes is put back on the floor; a tied goal follows the block's size.
+    A block whose size changes is put back on the floor; a tied goal follows the block's size, and a goal
+    resting on the floor stays on it when its size changes.
     """
+    goal_was_resting = bool(np.isclose(sim.goal_position[2], FLOOR_HEIGHT + sim.goal_size[2] / 2))
     if "block_size" in values or "block_mass" in values:
         sim.set_block(values.get("block_size", sim.block_size), float(values.get("block_mass", [sim.block_mass])[0]))
     goal_size = values.get("goal_size", values.get("block_size") if tie_goal_size else None)
@@ -261,7 +267,8 @@ def apply(sim: TriFingerSim, values: Mapping[str, np.ndarray], tie_goal_size: bo
         if "goal_position" in values:
             r, theta, z = values["goal_position"]
             position = np.array([*cylindrical(r, theta), FLOOR_HEIGHT + z])
-        if "goal_position" not in values or np.isnan(values["goal_position"][2]):
+        on_floor = np.isnan(values["goal_position"][2]) if "goal_position" in values else goal_was_resting
+        if on_floor:
             position[2] = FLOOR_HEIGHT + sim.goal_size[2] / 2
         yaw = float(values["goal_yaw"][0]) if "goal_yaw" in values else yaw_of(sim.goal_quat_wxyz)
         sim.set_goal_pose(position, yaw_quat(yaw))

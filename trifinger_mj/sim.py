@@ -137,6 +137,9 @@ class TriFingerSim:
             step = self.max_target_step
             np.clip(normalized_to_joint_targets(action), ctrl - step, ctrl + step, out=ctrl)
         mujoco.mj_step(self.model, self.data, nstep=self.skip_frame)
+        # mj_step computes positions before it integrates: without this, fingertips and block rotation
+        # would lag the joints and block by one physics step (up to 1 cm and 0.08 in a rotation entry).
+        mujoco.mj_kinematics(self.model, self.data)
 
     def reset(self) -> None:
         """Home pose, block at its default start, goal at its default pose; keeps sizes and masses."""
