@@ -6,8 +6,8 @@
   Friction: PyBullet multiplies the two bodies' coefficients (finger links 0.5, block 1.0, floor and wall
   0.5), so every contact that matters is an explicit pair carrying the product. The block pairs are
   rewritten by trifinger_mj.sim when block or floor friction is intervened on. The wall touches only the
-  block: a stretched finger can reach it above the block, but testing it against every finger geom
-  would cost a third of the step time (docs/differences.md).
+  block: a stretched finger can reach it above the block, but testing the fingers against it cost
+  about 10 % of env throughput (docs/differences.md).
 -->
 <mujoco model="trifinger_edu_stage">
   <include file="trifinger_edu.xml"/>

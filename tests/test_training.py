@@ -108,6 +108,33 @@ def test_sigterm_checkpoints_and_rerun_resumes_the_same_curve(tmp_path, monkeypa
     assert evals == [r["env_step"] for r in read_csv(tmp_path / "straight" / "evaluations.csv")]
 
 
+def test_a_crash_resumes_from_the_last_checkpoint_and_keeps_its_tensorboard_points(tmp_path, monkeypatch):
+    config = tiny_config(eval=EvalConfig(every=100, episodes=1))  # evaluated where checkpointed
+    original = RunLog.progress
+
+    def crash(self, current, *args):
+        if current == 150:
+            raise RuntimeError("killed")
+        return original(self, current, *args)
+
+    monkeypatch.setattr(RunLog, "progress", crash)
+    with pytest.raises(RuntimeError, match="killed"):
+        train(config, tmp_path)
+    monkeypatch.undo()
+    train(config, tmp_path)  # resumes at the checkpoint of step 100, whose evaluation was logged before it
+    evals = [int(r["env_step"]) for r in read_csv(tmp_path / "evaluations.csv")]
+    assert evals == [100, 200, 300]
+    assert _tensorboard_steps(tmp_path, "eval/fractional_success_mean") == evals
+
+
+def _tensorboard_steps(run_dir, tag):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir / "tb"))
+    events.Reload()
+    return [e.step for e in events.Scalars(tag)]
+
+
 def test_resume_without_replay_refills_before_updating(tmp_path, monkeypatch):
     config = tiny_config()
     _interrupt_at(monkeypatch, 200)

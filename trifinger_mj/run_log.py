@@ -46,7 +46,8 @@ class CsvLog:
 
 class RunLog:
     def __init__(self, run_dir: Path, total_steps: int, resume_step: int = 0, quiet: bool = False) -> None:
-        self.tensorboard = SummaryWriter(str(run_dir / "tb"), purge_step=resume_step if resume_step else None)
+        # Purge only what came after the checkpoint: the points at its own step were logged before it.
+        self.tensorboard = SummaryWriter(str(run_dir / "tb"), purge_step=resume_step + 1 if resume_step else None)
         self.episodes = CsvLog(run_dir / "episodes.csv", EPISODE_FIELDS, keep_until=resume_step)
         self.evaluations = CsvLog(run_dir / "evaluations.csv", EVAL_FIELDS, keep_until=resume_step)
         self.total_steps = total_steps
