@@ -19,14 +19,15 @@ out_dir: runs               # relative paths are relative to where the command r
 hydra:
   run:
     # No timestamp: rerunning the same command finds the same directory and resumes.
-    dir: ${out_dir}/${dirname:${hydra:job.override_dirname}}/seed=${seed}
+    dir: ${out_dir}/${dirname:${hydra:job.override_dirname},${transfer.source}}/seed=${seed}
   sweep:
     dir: ${out_dir}/multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${dirname:${hydra:job.override_dirname}}/seed=${seed}
+    subdir: ${dirname:${hydra:job.override_dirname},${transfer.source}}/seed=${seed}
   job:
     chdir: false
     config:
       override_dirname:
-        # Seeds get their own level; paths and run-time settings stay out of condition names.
+        # Seeds get their own level; paths and run-time settings stay out of condition names (a transfer
+        # source is named by a short tag instead: run_dirname in trifinger_mj/train.py).
         exclude_keys: [seed, transfer.source, out_dir, torch_threads, quiet, log_every, checkpoint_every,
                        agent.device, hydra.launcher.n_jobs]

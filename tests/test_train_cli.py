@@ -130,7 +130,27 @@ def test_policy_transfer_from_a_cli_run(tmp_path):
     source = next(Path(tmp_path, "source").rglob("final.pt")).parents[1]
     # Quoted: run folders hold '=' (seed=0), which Hydra's override grammar reads as syntax otherwise.
     run_cli([*TINY, "task=size", "transfer=policy", f"transfer.source='{source}'", f"out_dir={tmp_path}/target"], tmp_path)
-    assert len(list(Path(tmp_path, "target").rglob("summary.json"))) == 1
+    runs = [p.parent for p in Path(tmp_path, "target").rglob("summary.json")]
+    assert len(runs) == 1
+    other = source / "checkpoints" / "final.pt"  # another source: another folder, not "already finished"
+    again = run_cli([*TINY, "task=size", "transfer=policy", f"transfer.source='{other}'", f"out_dir={tmp_path}/target"],
+                    tmp_path)
+    assert "already finished" not in again.stdout
+    assert len(list(Path(tmp_path, "target").rglob("summary.json"))) == 2
+
+
+def test_folder_names_tag_the_transfer_source():
+    from trifinger_mj.train import run_dirname
+
+    assert run_dirname("task=goal") == "task=goal" and run_dirname("") == "defaults"
+    grasp = run_dirname("+experiment=small/finetune,task=goal", "runs/+experiment=small_pretrain_grasp/seed=0")
+    fixed = run_dirname("+experiment=small/finetune,task=goal", "runs/+experiment=small_pretrain_fixed/seed=0")
+    assert grasp.startswith("+experiment=small_finetune,task=goal,from=experiment_small_pretrain_grasp-")
+    assert fixed != grasp and "/" not in fixed
+    best = run_dirname("task=goal", "runs/+experiment=small_pretrain_fixed/seed=0/checkpoints/best.pt")
+    assert best.startswith("task=goal,from=experiment_small_pretrain_fixed-")
+    long_a, long_b = run_dirname("x=" + "a" * 300), run_dirname("x=" + "a" * 299 + "b")
+    assert len(long_a) == 200 and long_a != long_b
 
 
 def test_joblib_multirun_two_jobs(tmp_path):

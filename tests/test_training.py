@@ -158,6 +158,8 @@ def test_resuming_with_other_settings_fails_and_more_steps_extend(tmp_path, monk
     with pytest.raises(ValueError, match=r"other settings \(agent.hidden_sizes: \[32, 32\] -> \[64, 64\]\)"):
         train(tiny_config(agent=bigger), tmp_path)
     assert train(tiny_config(total_steps=350), tmp_path)["env_steps"] == 350
+    with pytest.raises(ValueError, match=r"holds a finished run with other settings \(seed: 0 -> 1\)"):
+        train(tiny_config(seed=1, total_steps=350), tmp_path)
 
 
 def test_extending_a_run_keeps_its_saved_replay_buffer(tmp_path, monkeypatch, capsys):

@@ -6,6 +6,8 @@ trifinger_mj.training.train. Nothing below this file sees Hydra or OmegaConf.
 
 from __future__ import annotations
 
+import hashlib
+import re
 import sys
 from pathlib import Path
 
@@ -16,8 +18,30 @@ from omegaconf import DictConfig, OmegaConf
 from trifinger_mj.paths import data_dir
 from trifinger_mj.training import TrainingError, config_from_dict, train
 
-# Run and sweep folders are named after the overrides; an empty override list names "defaults".
-OmegaConf.register_new_resolver("dirname", lambda overrides: overrides.replace("/", "_") or "defaults", replace=True)
+
+MAX_DIRNAME = 200
+
+
+def run_dirname(overrides: str, transfer_source: str | None = None) -> str:
+    """A run's folder name: its overrides ("defaults" if none), plus a tag of the transfer source, so that
+    fine-tuning from different sources lands in different folders (the path itself, with its '/' and
+    '=', stays out of folder names)."""
+    name = overrides.replace("/", "_") or "defaults"
+    if transfer_source:
+        parts = [p for p in Path(str(transfer_source)).parts if p != "checkpoints" and not p.endswith(".pt")]
+        run = next((p for p in reversed(parts) if not p.startswith("seed=")), "source")
+        readable = re.sub(r"[^A-Za-z0-9_.-]+", "_", run).strip("_")[:32]
+        name += f",from={readable}-{_digest(str(transfer_source), 6)}"
+    if len(name) > MAX_DIRNAME:  # a file system allows 255 bytes per folder name
+        name = f"{name[: MAX_DIRNAME - 9]}-{_digest(name, 8)}"
+    return name
+
+
+def _digest(text: str, length: int) -> str:
+    return hashlib.sha1(text.encode()).hexdigest()[:length]
+
+
+OmegaConf.register_new_resolver("dirname", run_dirname, replace=True)
 
 
 @hydra.main(version_base="1.3", config_path=str(data_dir("conf")), config_name="config")

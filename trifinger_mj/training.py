@@ -148,6 +148,10 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
     latest, final, best = checkpoints / "latest.pt", checkpoints / "final.pt", checkpoints / "best.pt"
     summary_path = run_dir / "summary.json"
     if final.exists() and summary_path.exists():
+        changed = _changed_settings(read_extra(final)["config"], config_to_dict(config))
+        if changed:  # e.g. fine-tuning from another source into the same folder: not the run asked for
+            raise ValueError(f"{run_dir} holds a finished run with other settings ({', '.join(changed)}); "
+                             "train into another out_dir")
         summary = json.loads(summary_path.read_text())
         if not config.quiet:
             print(f"{run_dir} already finished at {summary['env_steps']:,} env steps; nothing to do")
