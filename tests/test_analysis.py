@@ -169,3 +169,30 @@ def test_evaluate_errors(tmp_path, capsys):
     assert "--joint-noise must be >= 0, got -0.1" in capsys.readouterr().err
     assert evaluate.main([str(run), "--episodes", "1", "--joint-noise", "0.05", "--splits", "in"]) == 0
     assert json.loads((run / "eval" / "results.json").read_text())["meta"]["initial_joint_noise"] == 0.05
+
+
+def test_curriculum_start_and_threshold_are_taken_on_the_final_stage(tmp_path):
+    easy_then_target = np.r_[np.full(50, 0.9), np.linspace(0, 1, 50)]  # stage 0 until step 5000
+    write_run(tmp_path / "curriculum=two_stage" / "seed=0", easy_then_target, stage_switch=5000)
+    run = analyze.find_runs([tmp_path], "fractional_success")[0]
+    seed = analyze.per_seed_metrics(run, window=10, threshold=0.75, count_source_steps=False)
+    assert seed["start"] == pytest.approx(np.mean(np.linspace(0, 1, 50)[:10]))  # not the easy stage's 0.9
+    expected = metrics_first_full_window(np.linspace(0, 1, 50), 10, 0.75)
+    assert seed["time_to_threshold"] == 5000 + 100 * (expected + 1)  # counted from the run's start
+    assert analyze.learning_speed(run, [0.75], 10)[0.75]["train_steps"] == seed["time_to_threshold"]
+
+
+def metrics_first_full_window(values, window, threshold):
+    means = np.convolve(values, np.ones(window) / window, mode="valid")
+    return int(np.argmax(means >= threshold)) + window - 1
+
+
+def test_runs_that_never_reach_the_threshold_count_with_their_length(tmp_path):
+    write_run(tmp_path / "c" / "seed=0", np.linspace(0, 1, 100))  # reaches 0.75
+    write_run(tmp_path / "c" / "seed=1", np.full(100, 0.1))  # never: counts as its 10,000 steps
+    runs = analyze.find_runs([tmp_path], "fractional_success")
+    result = analyze.analyze(runs, None, window=10, threshold=0.75, count_source_steps=False)["c"]
+    reached_at = 100 * (metrics_first_full_window(np.linspace(0, 1, 100), 10, 0.75) + 1)
+    assert result["reached"] == 1 and result["time_to_threshold"][0] == pytest.approx((reached_at + 10_000) / 2)
+    assert analyze.main([str(tmp_path), "--threshold", "0.75", "--window", "10"]) == 0
+    assert f">= {result['time_to_threshold'][0]:.0f}" in (tmp_path / "analysis" / "report.md").read_text()

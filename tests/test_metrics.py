@@ -48,3 +48,22 @@ def test_bootstrap_known_cases():
     assert mean == pytest.approx(samples.mean())
     assert low == pytest.approx(mean - half_width, abs=0.03) and high == pytest.approx(mean + half_width, abs=0.03)
     assert metrics.bootstrap_ci(samples, seed=1) != (mean, low, high)  # resampling is seeded, not fixed
+
+
+def test_time_to_threshold_counts_full_windows_only():
+    lucky_start = np.r_[1.0, np.zeros(99)]  # one good first episode, then nothing
+    assert metrics.time_to_threshold(STEPS, lucky_start, 0.5, 5) is None
+    assert metrics.time_to_threshold(STEPS, lucky_start, 0.5, 1) == 100.0
+    assert metrics.time_to_threshold(STEPS[:3], np.ones(3), 0.5, 5) is None  # fewer episodes than a window
+
+
+def test_bootstrap_compare_resamples_both_groups():
+    rng = np.random.default_rng(0)
+    ours, baseline = rng.normal(1.0, 0.1, 10), rng.normal(0.5, 0.3, 10)
+    value, low, high = metrics.bootstrap_compare(ours, baseline)
+    assert value == pytest.approx(ours.mean() - baseline.mean()) and low < value < high
+    _, one_low, one_high = metrics.bootstrap_ci(ours - baseline.mean())  # the baseline taken as exact
+    assert high - low > 2 * (one_high - one_low)  # its spread (0.3) dominates ours (0.1)
+    assert metrics.bootstrap_compare(ours, baseline, ratio=True)[0] == pytest.approx(ours.mean() / baseline.mean())
+    assert metrics.bootstrap_compare([0.6], [0.2]) == pytest.approx((0.4, 0.4, 0.4))
+    assert all(np.isnan(metrics.bootstrap_compare([0.6], [])))

@@ -91,13 +91,16 @@ def _read_json(path: Path) -> dict:
 
 
 def per_seed_metrics(run: Run, window: int, threshold: float, count_source_steps: bool) -> dict[str, float | None]:
-    ttt = metrics.time_to_threshold(run.steps, run.values, threshold, window)
-    if ttt is not None and count_source_steps:
-        ttt += run.source_steps
+    """Start and time to threshold are taken on the target task: the final curriculum stage's episodes (all
+    of a run without a curriculum), with steps counted from the run's start. Final and area: the whole run."""
+    target = run.stages == run.stages.max()
+    ttt = metrics.time_to_threshold(run.steps[target], run.values[target], threshold, window)
+    extra_steps = run.source_steps if count_source_steps else 0
     return {
-        "start": metrics.jump_start(run.values, window),
+        "start": metrics.jump_start(run.values[target], window),
         "final": metrics.asymptotic(run.values, window),
-        "time_to_threshold": ttt,
+        "time_to_threshold": None if ttt is None else ttt + extra_steps,
+        "length": float(run.steps[-1]) + extra_steps,  # what a run that never reached the threshold ran
         "area": metrics.area_under_curve(run.steps, run.values, window),
     }
 
@@ -112,22 +115,25 @@ def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float
         raise ValueError(f"baseline condition {baseline!r} not found; conditions: {sorted(conditions)}")
     per_seed = {c: [per_seed_metrics(r, window, threshold, count_source_steps) for r in rs] for c, rs in conditions.items()}
     base = per_seed.get(baseline, [])
-    base_start = np.mean([m["start"] for m in base]) if base else np.nan
-    base_final = np.mean([m["final"] for m in base]) if base else np.nan
-    base_area = np.mean([m["area"] for m in base]) if base else np.nan
+
+    def against_baseline(seeds: list[dict], key: str, ratio: bool = False) -> tuple[float, float, float]:
+        return metrics.bootstrap_compare([m[key] for m in seeds], [m[key] for m in base], ratio=ratio)
+
     results = {}
     for condition, seeds in per_seed.items():
-        reached = [m["time_to_threshold"] for m in seeds if m["time_to_threshold"] is not None]
+        reached = sum(m["time_to_threshold"] is not None for m in seeds)
+        # A run that never reached the threshold counts with its length: the mean is then a lower bound.
+        steps_to_threshold = [m["length"] if m["time_to_threshold"] is None else m["time_to_threshold"] for m in seeds]
         results[condition] = {
             "seeds": len(seeds),
             "start": metrics.bootstrap_ci([m["start"] for m in seeds]),
             "final": metrics.bootstrap_ci([m["final"] for m in seeds]),
             "area": metrics.bootstrap_ci([m["area"] for m in seeds]),
-            "jump_start": metrics.bootstrap_ci([m["start"] - base_start for m in seeds]),
-            "asymptotic_gain": metrics.bootstrap_ci([m["final"] - base_final for m in seeds]),
-            "transfer_ratio": metrics.bootstrap_ci([m["area"] / base_area if base_area else np.nan for m in seeds]),
-            "time_to_threshold": metrics.bootstrap_ci(reached) if reached else (np.nan, np.nan, np.nan),
-            "reached": len(reached),
+            "jump_start": against_baseline(seeds, "start"),
+            "asymptotic_gain": against_baseline(seeds, "final"),
+            "transfer_ratio": against_baseline(seeds, "area", ratio=True),
+            "time_to_threshold": metrics.bootstrap_ci(steps_to_threshold) if reached else (np.nan, np.nan, np.nan),
+            "reached": reached,
             "per_seed": seeds,
         }
     return results
@@ -135,15 +141,18 @@ def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float
 
 def learning_speed(run: Run, levels: list[float], window: int) -> dict[float, dict[str, float | None]]:
     """Per level: env steps and wall time until the rolling training curve, and until a deterministic
-    evaluation during training, first reached it (None where it never did)."""
-    smoothed = metrics.rolling_mean(run.values, window)
+    evaluation during training, first reached it (None where it never did). The training curve counts as
+    in time_to_threshold: full windows of the final stage's episodes."""
+    target = np.nonzero(run.stages == run.stages.max())[0]
+    smoothed = metrics.rolling_mean(run.values[target], window)
     speed = {}
     for level in levels:
         row: dict[str, float | None] = {"train_steps": None, "train_minutes": None,
                                         "eval_steps": None, "eval_minutes": None}
-        reached = np.nonzero(smoothed >= level)[0]
+        reached = np.nonzero(smoothed[window - 1 :] >= level)[0] + window - 1
         if reached.size:
-            row["train_steps"], row["train_minutes"] = float(run.steps[reached[0]]), run.wall_times[reached[0]] / 60
+            episode = target[reached[0]]
+            row["train_steps"], row["train_minutes"] = float(run.steps[episode]), run.wall_times[episode] / 60
         evaluated = [step for step, value in run.eval_curve if value >= level]
         if evaluated:  # evaluations run at an episode's end, whose wall time episodes.csv has
             index = min(int(np.searchsorted(run.steps, evaluated[0])), len(run.steps) - 1)
@@ -260,18 +269,22 @@ def write_report(results: dict, runs: list[Run], args: argparse.Namespace, out: 
         f"Runs: {len(runs)} in {len(results)} conditions, from {', '.join(str(p) for p in args.dirs)}.", "",
         f"- Metric: `{args.metric}` per training episode, smoothed by a rolling mean of {args.window} episodes.",
         f"- Baseline: `{args.baseline}`." if args.baseline else "- Baseline: none given (differences omitted).",
-        f"- Threshold: {args.threshold} (runs that never reach it are counted, not dropped).",
+        f"- Threshold: {args.threshold}, on the final curriculum stage's episodes (the whole run without a "
+        "curriculum). A run that never reaches it counts with its length, and the mean is marked '>=' as a lower "
+        "bound.",
         "- Source-task (pre-training) steps are " + ("added to time to threshold." if args.count_source_steps
                                                       else "not counted."),
         "- Earlier curriculum stages are " + ("dropped; steps count from the final stage's start."
                                               if args.target_stage_only else "part of the curve."),
-        "- Values: mean across seeds [95 % percentile-bootstrap CI]. Area: mean of the smoothed curve over the run.",
+        "- Values: mean across seeds [95 % percentile-bootstrap CI; for differences and ratios against the "
+        "baseline both groups are resampled]. Start: the first episodes of the final stage. Area: mean of the "
+        "smoothed curve over the whole run.",
         "",
         "| condition | seeds | start | final | jump start | asymptotic gain | time to threshold (reached) | area | transfer ratio |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for condition, r in sorted(results.items()):
-        ttt = "never" if not r["reached"] else f"{_ci(r['time_to_threshold'], 0)}"
+        ttt = "never" if not r["reached"] else f"{'' if r['reached'] == r['seeds'] else '>= '}{_ci(r['time_to_threshold'], 0)}"
         lines.append(
             f"| {condition} | {r['seeds']} | {_ci(r['start'])} | {_ci(r['final'])} | {_ci(r['jump_start'])} | "
             f"{_ci(r['asymptotic_gain'])} | {ttt} ({r['reached']}/{r['seeds']}) | {_ci(r['area'])} | "

@@ -32,10 +32,13 @@ def asymptotic(values: np.ndarray, window: int) -> float:
 
 
 def time_to_threshold(steps: np.ndarray, values: np.ndarray, threshold: float, window: int) -> float | None:
-    """Env steps until the rolling mean first reaches `threshold`; None if it never does."""
-    smoothed = rolling_mean(values, window)
+    """Env steps until the rolling mean of `window` episodes first reaches `threshold`; None if it never does.
+
+    Only full windows count: otherwise one lucky first episode would "reach" the threshold at once.
+    """
+    smoothed = rolling_mean(values, window)[window - 1 :]
     reached = np.nonzero(smoothed >= threshold)[0]
-    return float(np.asarray(steps)[reached[0]]) if reached.size else None
+    return float(np.asarray(steps)[reached[0] + window - 1]) if reached.size else None
 
 
 def area_under_curve(steps: np.ndarray, values: np.ndarray, window: int, horizon: float | None = None) -> float:
@@ -53,6 +56,29 @@ def on_grid(steps: np.ndarray, values: np.ndarray, grid: np.ndarray, window: int
     smoothed = rolling_mean(values, window)
     index = np.searchsorted(np.asarray(steps), grid, side="right") - 1
     return np.where(index >= 0, smoothed[np.maximum(index, 0)], np.nan)
+
+
+def bootstrap_compare(samples: np.ndarray, baseline: np.ndarray, ratio: bool = False, confidence: float = 0.95,
+                      resamples: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
+    """(value, low, high) for mean(samples) - mean(baseline), or their ratio: both groups are resampled,
+    each on its own, so that the interval carries the seed-to-seed spread of the baseline too."""
+    samples, baseline = (np.asarray(x, dtype=float) for x in (samples, baseline))
+    samples, baseline = samples[~np.isnan(samples)], baseline[~np.isnan(baseline)]
+    if samples.size == 0 or baseline.size == 0:
+        return float("nan"), float("nan"), float("nan")
+
+    def compare(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return a / b if ratio else a - b
+
+    value = float(compare(samples.mean(), baseline.mean()))
+    rng = np.random.default_rng(seed)
+    ours = samples[rng.integers(0, samples.size, (resamples, samples.size))].mean(axis=1)
+    theirs = baseline[rng.integers(0, baseline.size, (resamples, baseline.size))].mean(axis=1)
+    if samples.size == 1 and baseline.size == 1:
+        return value, value, value
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(compare(ours, theirs), [tail, 100 - tail])
+    return value, float(low), float(high)
 
 
 def bootstrap_ci(samples: np.ndarray, confidence: float = 0.95, resamples: int = 10_000,
