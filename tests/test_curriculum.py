@@ -45,6 +45,8 @@ def test_bad_curriculum_values():
         CurriculumConfig(adaptive=True, threshold=1.5)
     with pytest.raises(ValueError, match="window"):
         CurriculumConfig(adaptive=True, window=0)
+    with pytest.raises(ValueError, match=r"switch_at=\[100\] is not used by an adaptive curriculum"):
+        CurriculumConfig(stages=("preliminary", "advanced"), switch_at=(100,), adaptive=True)
 
 
 def test_adaptive_advances_on_rolling_success_rate():

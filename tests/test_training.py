@@ -229,12 +229,45 @@ def test_transfer_that_does_not_fit_fails_before_training(tmp_path):
         train(tiny_config(transfer=TransferConfig("whole", str(tmp_path / "empty"))), tmp_path / "t3")
 
 
-def test_two_stage_curriculum_switches_distribution(tmp_path):
+def _record_distributions(monkeypatch) -> list:
+    """The distributions every env is set to, in order (at construction too)."""
+    calls, original = [], TriFingerEnv.set_distribution
+
+    def record(self, distribution):
+        calls.append(distribution)
+        return original(self, distribution)
+
+    monkeypatch.setattr(TriFingerEnv, "set_distribution", record)
+    return calls
+
+
+def test_two_stage_curriculum_switches_distribution(tmp_path, monkeypatch):
     config = tiny_config(task=tiny_task("goal"), curriculum=CurriculumConfig("two", ("preliminary", "advanced"), (100,)))
+    calls = _record_distributions(monkeypatch)
     summary = train(config, tmp_path)
     assert summary["stage_switches"] == [100]
     stages = [int(r["stage"]) for r in read_csv(tmp_path / "episodes.csv")]
     assert stages == [0] * 4 + [1] * 8
+    # Built at the preliminary stage (training env) and the advanced one (evaluation env), then switched.
+    assert calls == ["paper_fixed", "goal_advanced", "goal_advanced"]
+
+
+def test_resuming_mid_curriculum_restores_the_stage_and_its_distribution(tmp_path, monkeypatch):
+    config = tiny_config(task=tiny_task("goal"), curriculum=CurriculumConfig("two", ("preliminary", "advanced"), (100,)))
+    train(config, tmp_path / "straight")
+    _interrupt_at(monkeypatch, 150)
+    with pytest.raises(SystemExit):
+        train(config, tmp_path / "resumed")
+    monkeypatch.undo()
+    calls = _record_distributions(monkeypatch)
+    summary = train(config, tmp_path / "resumed")
+    # Built as a fresh run would be, then the resumed stage's distribution (no second switch).
+    assert calls == ["paper_fixed", "goal_advanced", "goal_advanced"] and summary["stage_switches"] == [100]
+
+    def curve(name):
+        return [(r["env_step"], r["stage"], r["fractional_success"]) for r in read_csv(tmp_path / name / "episodes.csv")]
+
+    assert [row[:2] for row in curve("resumed")] == [row[:2] for row in curve("straight")]
 
 
 def test_nan_loss_stops_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):

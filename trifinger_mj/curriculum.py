@@ -39,6 +39,9 @@ class CurriculumConfig:
             raise ValueError(f"curriculum.threshold={self.threshold!r} must be in (0, 1]")
         if self.window < 1:
             raise ValueError(f"curriculum.window={self.window!r} must be a positive number of episodes")
+        if self.adaptive and self.switch_at is not None:
+            raise ValueError(f"curriculum.switch_at={list(self.switch_at)} is not used by an adaptive curriculum "
+                             "(curriculum.adaptive=true advances on success); set one of them to null/false")
         if self.max_stage_steps is not None and self.max_stage_steps < 1:
             raise ValueError(f"curriculum.max_stage_steps={self.max_stage_steps!r} must be positive or null")
 
