@@ -122,3 +122,14 @@ def test_a_non_finite_action_is_an_error_not_a_silent_zero():
     action[4] = np.nan
     with pytest.raises(ValueError, match=r"action \[0.0, 0.0, 0.0, 0.0, nan.* is not finite"):
         env.step(action)
+
+
+def test_env_benchmark_counts_the_kinematics_as_mujoco_time_and_restores_it():
+    import mujoco
+
+    from trifinger_mj.bench.env import env_run
+
+    kinematics = mujoco.mj_kinematics
+    run = env_run("TriFingerPush-v0", skip_frame=10, steps=300)  # one reset inside
+    assert mujoco.mj_kinematics is kinematics
+    assert 0.0 < run["outside_mujoco"] < 1.0 and run["steps_per_s"] > 0 and run["reset_ms"] > 0

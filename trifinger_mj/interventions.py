@@ -245,7 +245,7 @@ def apply(sim: TriFingerSim, values: Mapping[str, np.ndarray], tie_goal_size: bo
     A block whose size changes is put back on the floor; a tied goal follows the block's size, and a goal
     resting on the floor stays on it when its size changes.
     """
-    goal_was_resting = bool(np.isclose(sim.goal_position[2], FLOOR_HEIGHT + sim.goal_size[2] / 2))
+    goal_was_resting = abs(sim.goal_position[2] - (FLOOR_HEIGHT + sim.goal_size[2] / 2)) < 1e-9
     if "block_size" in values or "block_mass" in values:
         sim.set_block(values.get("block_size", sim.block_size), float(values.get("block_mass", [sim.block_mass])[0]))
     goal_size = values.get("goal_size", values.get("block_size") if tie_goal_size else None)

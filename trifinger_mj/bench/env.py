@@ -2,8 +2,9 @@
 
     python -m trifinger_mj.bench env [--steps 20000] [--skip-frames 10,3]
 
-MuJoCo's own step timer (mjTIMER_STEP) gives the time spent inside mj_step during the env run, so the share
-outside MuJoCo comes from the same run. CausalWorld's figures are the spec's measurements on this machine
+MuJoCo's own step timer (mjTIMER_STEP) gives the time spent inside mj_step during the env run, and the
+mj_kinematics call that brings positions up to date after each step is timed beside it (MuJoCo keeps no
+timer for it), so the share outside MuJoCo comes from the same run. CausalWorld's figures are the spec's measurements on this machine
 (it is not installed here).
 """
 
@@ -34,17 +35,29 @@ def env_run(env_id: str, skip_frame: int, steps: int, seed: int = 0) -> dict[str
     in_mujoco = 0.0
     resets = 0
     reset_time = 0.0
-    start = time.perf_counter()
-    for action in actions:
-        _, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            in_mujoco += data.timer[_STEP_TIMER].duration  # reset clears the timers
-            t = time.perf_counter()
-            env.reset()
-            reset_time += time.perf_counter() - t
-            resets += 1
-    in_mujoco += data.timer[_STEP_TIMER].duration
-    elapsed = time.perf_counter() - start
+    kinematics = mujoco.mj_kinematics
+
+    def timed_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        nonlocal in_mujoco
+        t = time.perf_counter()
+        kinematics(model, data)
+        in_mujoco += time.perf_counter() - t
+
+    mujoco.mj_kinematics = timed_kinematics  # the sim calls it as mujoco.mj_kinematics
+    try:
+        start = time.perf_counter()
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                in_mujoco += data.timer[_STEP_TIMER].duration  # reset clears the timers
+                t = time.perf_counter()
+                env.reset()
+                reset_time += time.perf_counter() - t
+                resets += 1
+        in_mujoco += data.timer[_STEP_TIMER].duration
+        elapsed = time.perf_counter() - start
+    finally:
+        mujoco.mj_kinematics = kinematics
     env.close()
     return {
         "steps_per_s": steps / elapsed,
