@@ -5,6 +5,7 @@ import dataclasses
 import json
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -121,6 +122,9 @@ def test_a_crash_resumes_from_the_last_checkpoint_and_keeps_its_tensorboard_poin
     with pytest.raises(RuntimeError, match="killed"):
         train(config, tmp_path)
     monkeypatch.undo()
+    # TensorBoard reads event files in name order, and a name starts with its creation time in seconds; two
+    # writers in one process within a second (only a test makes those) would sort by a counter instead.
+    time.sleep(1.1)
     train(config, tmp_path)  # resumes at the checkpoint of step 100, whose evaluation was logged before it
     evals = [int(r["env_step"]) for r in read_csv(tmp_path / "evaluations.csv")]
     assert evals == [100, 200, 300]
