@@ -196,3 +196,22 @@ def test_runs_that_never_reach_the_threshold_count_with_their_length(tmp_path):
     assert result["reached"] == 1 and result["time_to_threshold"][0] == pytest.approx((reached_at + 10_000) / 2)
     assert analyze.main([str(tmp_path), "--threshold", "0.75", "--window", "10"]) == 0
     assert f">= {result['time_to_threshold'][0]:.0f}" in (tmp_path / "analysis" / "report.md").read_text()
+
+
+def test_a_curriculum_run_that_never_reached_its_final_stage_has_no_target_metrics(tmp_path):
+    write_run(tmp_path / "three" / "seed=0", np.full(100, 0.9), stage_switch=5000)  # stages 0 and 1 only
+    summary_path = tmp_path / "three" / "seed=0" / "summary.json"
+    summary = json.loads(summary_path.read_text())
+    summary["curriculum_stages"] = ["preliminary", "intermediate", "advanced"]
+    summary_path.write_text(json.dumps(summary))
+    run = analyze.find_runs([tmp_path], "fractional_success")[0]
+    assert run.target_stage == 2
+    seed = analyze.per_seed_metrics(run, window=10, threshold=0.5, count_source_steps=False)
+    assert np.isnan(seed["start"]) and seed["time_to_threshold"] is None  # 0.9 on stage 1 does not count
+    assert analyze.find_runs([tmp_path], "fractional_success", target_stage_only=True) == []
+
+
+def test_the_baseline_against_itself_is_exactly_no_difference(sweep):
+    runs = analyze.find_runs([sweep], "fractional_success")
+    base = analyze.analyze(runs, "transfer=none", window=10, threshold=0.75, count_source_steps=False)["transfer=none"]
+    assert base["jump_start"] == (0.0, 0.0, 0.0) and base["transfer_ratio"] == (1.0, 1.0, 1.0)

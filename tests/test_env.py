@@ -1,5 +1,7 @@
 """The Gymnasium face of the environment: registration, checker, determinism, rendering, physics guard."""
 
+import time
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -122,6 +124,8 @@ def test_a_non_finite_action_is_an_error_not_a_silent_zero():
     action[4] = np.nan
     with pytest.raises(ValueError, match=r"action \[0.0, 0.0, 0.0, 0.0, nan.* is not finite"):
         env.step(action)
+    with pytest.raises(ValueError, match=r"action has shape \[1, 9\]; expected \[9\]"):
+        env.step(np.zeros((1, 9), np.float32))
 
 
 def test_env_benchmark_counts_the_kinematics_as_mujoco_time_and_restores_it():
@@ -129,7 +133,19 @@ def test_env_benchmark_counts_the_kinematics_as_mujoco_time_and_restores_it():
 
     from trifinger_mj.bench.env import env_run
 
-    kinematics = mujoco.mj_kinematics
-    run = env_run("TriFingerPush-v0", skip_frame=10, steps=300)  # one reset inside
-    assert mujoco.mj_kinematics is kinematics
-    assert 0.0 < run["outside_mujoco"] < 1.0 and run["steps_per_s"] > 0 and run["reset_ms"] > 0
+    calls, original = [], mujoco.mj_kinematics
+
+    def counted(model, data):  # slow enough that the share would be mostly this, were it not timed
+        calls.append(1)
+        time.sleep(0.002)
+        original(model, data)
+
+    mujoco.mj_kinematics = counted
+    try:
+        run = env_run("TriFingerPush-v0", skip_frame=10, steps=300)  # one reset inside
+        assert mujoco.mj_kinematics is counted  # the benchmark's timer around it is gone again
+    finally:
+        mujoco.mj_kinematics = original
+    assert len(calls) == 300  # one per env step
+    assert 0.0 < run["outside_mujoco"] < 0.5  # the 0.6 s of "kinematics" counted as MuJoCo's time
+    assert run["steps_per_s"] > 0 and run["reset_ms"] > 0

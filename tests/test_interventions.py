@@ -105,6 +105,11 @@ def test_space_limits_what_can_be_intervened_on():
         env.unwrapped.do_intervention({"block_size": [0.06] * 3})
 
 
+def test_a_distribution_may_not_raise_a_goal_the_space_keeps_on_the_floor():
+    with pytest.raises(ValueError):
+        gym.make("TriFingerPush-v0", distribution={"goal_position": [[0.0, -PI, 0.05], [0.1, PI, 0.05]]})
+
+
 def test_distribution_outside_space_fails_at_construction():
     with pytest.raises(ValueError, match=r"distribution: block_mass range \[0.015, 0.5\] is outside the allowed range"):
         gym.make("TriFingerPush-v0", distribution="mass_advanced")  # space A_B stops at 0.1 kg

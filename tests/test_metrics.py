@@ -67,3 +67,9 @@ def test_bootstrap_compare_resamples_both_groups():
     assert metrics.bootstrap_compare(ours, baseline, ratio=True)[0] == pytest.approx(ours.mean() / baseline.mean())
     assert metrics.bootstrap_compare([0.6], [0.2]) == pytest.approx((0.4, 0.4, 0.4))
     assert all(np.isnan(metrics.bootstrap_compare([0.6], [])))
+
+
+def test_a_ratio_against_a_baseline_without_area_is_not_a_number():
+    assert all(np.isnan(metrics.bootstrap_compare([0.5, 0.6], [0.0, 0.0], ratio=True)))
+    value, low, high = metrics.bootstrap_compare([0.5, 0.6], [0.0, 0.2], ratio=True)
+    assert value == pytest.approx(5.5) and np.isfinite(low) and np.isfinite(high)  # zero-area resamples left out

@@ -149,6 +149,9 @@ def test_folder_names_tag_the_transfer_source():
     assert fixed != grasp and "/" not in fixed
     best = run_dirname("task=goal", "runs/+experiment=small_pretrain_fixed/seed=0/checkpoints/best.pt")
     assert best.startswith("task=goal,from=experiment_small_pretrain_fixed-")
+    relative = "runs/+experiment=small_pretrain_fixed/seed=0"
+    assert run_dirname("task=goal", relative) == run_dirname("task=goal", str(Path(relative).resolve()) + "/")
+    assert run_dirname("task=goal", relative) == run_dirname("task=goal", relative.replace("seed=0", "seed=1"))
     long_a, long_b = run_dirname("x=" + "a" * 300), run_dirname("x=" + "a" * 299 + "b")
     assert len(long_a) == 200 and long_a != long_b
 

@@ -49,6 +49,12 @@ class Run:
     def switches(self) -> list[int]:
         return list(self.summary.get("stage_switches", []))
 
+    @property
+    def target_stage(self) -> int:
+        """The index of the run's final curriculum stage, the target task (the highest stage reached where
+        the summary does not say, as for a run that has not finished)."""
+        return target_stage_of(self.summary, self.stages)
+
 
 def find_runs(paths: list[Path], metric: str, target_stage_only: bool = False) -> list[Run]:
     """Every run (a folder with episodes.csv) under `paths`."""
@@ -68,13 +74,16 @@ def find_runs(paths: list[Path], metric: str, target_stage_only: bool = False) -
             values = np.array([float(r[metric]) for r in rows])
             stages = np.array([int(r["stage"]) for r in rows])
             wall_times = np.array([float(r["wall_time"]) for r in rows])  # since the run started
+            summary = _read_json(run_dir / "summary.json")
             start = 0.0
             if target_stage_only:  # drop earlier curriculum stages and count steps from the final stage's start
-                first = int(np.argmax(stages == stages.max()))
+                on_target = stages == target_stage_of(summary, stages)
+                if not on_target.any():
+                    continue  # never reached the target task: nothing to analyse on it
+                first = int(np.argmax(on_target))
                 start = steps[first - 1] if first else 0.0  # where the previous stage's last episode ended
                 steps, values, stages = steps[first:] - start, values[first:], stages[first:]
                 wall_times = wall_times[first:]
-            summary = _read_json(run_dir / "summary.json")
             evaluation = _read_json(run_dir / "eval" / "results.json").get("splits", {})
             eval_curve = []
             if (run_dir / "evaluations.csv").exists():
@@ -86,6 +95,12 @@ def find_runs(paths: list[Path], metric: str, target_stage_only: bool = False) -
     return runs
 
 
+def target_stage_of(summary: dict, stages: np.ndarray) -> int:
+    if "curriculum_stages" in summary:
+        return len(summary["curriculum_stages"]) - 1
+    return int(stages.max()) if len(stages) else 0
+
+
 def _read_json(path: Path) -> dict:
     return json.loads(path.read_text()) if path.exists() else {}
 
@@ -93,11 +108,11 @@ def _read_json(path: Path) -> dict:
 def per_seed_metrics(run: Run, window: int, threshold: float, count_source_steps: bool) -> dict[str, float | None]:
     """Start and time to threshold are taken on the target task: the final curriculum stage's episodes (all
     of a run without a curriculum), with steps counted from the run's start. Final and area: the whole run."""
-    target = run.stages == run.stages.max()
-    ttt = metrics.time_to_threshold(run.steps[target], run.values[target], threshold, window)
+    target = run.stages == run.target_stage  # empty for a run that never got there: no start, never reached
+    ttt = metrics.time_to_threshold(run.steps[target], run.values[target], threshold, window) if target.any() else None
     extra_steps = run.source_steps if count_source_steps else 0
     return {
-        "start": metrics.jump_start(run.values[target], window),
+        "start": metrics.jump_start(run.values[target], window) if target.any() else float("nan"),
         "final": metrics.asymptotic(run.values, window),
         "time_to_threshold": None if ttt is None else ttt + extra_steps,
         "length": float(run.steps[-1]) + extra_steps,  # what a run that never reached the threshold ran
@@ -116,11 +131,14 @@ def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float
     per_seed = {c: [per_seed_metrics(r, window, threshold, count_source_steps) for r in rs] for c, rs in conditions.items()}
     base = per_seed.get(baseline, [])
 
-    def against_baseline(seeds: list[dict], key: str, ratio: bool = False) -> tuple[float, float, float]:
-        return metrics.bootstrap_compare([m[key] for m in seeds], [m[key] for m in base], ratio=ratio)
-
     results = {}
     for condition, seeds in per_seed.items():
+
+        def against_baseline(key: str, ratio: bool = False) -> tuple[float, float, float]:
+            if condition == baseline:  # itself: exactly no difference, not two resamplings of one group
+                return (1.0, 1.0, 1.0) if ratio else (0.0, 0.0, 0.0)
+            return metrics.bootstrap_compare([m[key] for m in seeds], [m[key] for m in base], ratio=ratio)
+
         reached = sum(m["time_to_threshold"] is not None for m in seeds)
         # A run that never reached the threshold counts with its length: the mean is then a lower bound.
         steps_to_threshold = [m["length"] if m["time_to_threshold"] is None else m["time_to_threshold"] for m in seeds]
@@ -129,9 +147,9 @@ def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float
             "start": metrics.bootstrap_ci([m["start"] for m in seeds]),
             "final": metrics.bootstrap_ci([m["final"] for m in seeds]),
             "area": metrics.bootstrap_ci([m["area"] for m in seeds]),
-            "jump_start": against_baseline(seeds, "start"),
-            "asymptotic_gain": against_baseline(seeds, "final"),
-            "transfer_ratio": against_baseline(seeds, "area", ratio=True),
+            "jump_start": against_baseline("start"),
+            "asymptotic_gain": against_baseline("final"),
+            "transfer_ratio": against_baseline("area", ratio=True),
             "time_to_threshold": metrics.bootstrap_ci(steps_to_threshold) if reached else (np.nan, np.nan, np.nan),
             "reached": reached,
             "per_seed": seeds,
@@ -143,7 +161,7 @@ def learning_speed(run: Run, levels: list[float], window: int) -> dict[float, di
     """Per level: env steps and wall time until the rolling training curve, and until a deterministic
     evaluation during training, first reached it (None where it never did). The training curve counts as
     in time_to_threshold: full windows of the final stage's episodes."""
-    target = np.nonzero(run.stages == run.stages.max())[0]
+    target = np.nonzero(run.stages == run.target_stage)[0]
     smoothed = metrics.rolling_mean(run.values[target], window)
     speed = {}
     for level in levels:

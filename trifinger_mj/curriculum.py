@@ -41,7 +41,8 @@ class CurriculumConfig:
             raise ValueError(f"curriculum.window={self.window!r} must be a positive number of episodes")
         if self.adaptive and self.switch_at is not None:
             raise ValueError(f"curriculum.switch_at={list(self.switch_at)} is not used by an adaptive curriculum "
-                             "(curriculum.adaptive=true advances on success); set one of them to null/false")
+                             "(curriculum.adaptive=true advances on success); add curriculum.switch_at=null "
+                             "(experiments such as small/curriculum set switch points) or drop adaptive")
         if self.max_stage_steps is not None and self.max_stage_steps < 1:
             raise ValueError(f"curriculum.max_stage_steps={self.max_stage_steps!r} must be positive or null")
 

@@ -137,7 +137,11 @@ class TriFingerEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         # MuJoCo would zero the controls with only a warning. One dot product is the cheapest check (a
         # third of np.isfinite(...).all()'s cost per step); it also refuses values whose square overflows.
-        if not math.isfinite(np.dot(action, action)):
+        try:
+            finite = math.isfinite(np.dot(action, action))
+        except (ValueError, TypeError):  # not one vector: numpy's own message names no shapes
+            raise ValueError(f"action has shape {list(np.shape(action))}; expected [9]") from None
+        if not finite:
             raise ValueError(f"action {np.asarray(action).tolist()} is not finite (or too large to square); "
                              "actions are 9 finite numbers, clipped to [-1, 1]")
         self.sim.step(action)

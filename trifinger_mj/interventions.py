@@ -59,7 +59,12 @@ class Range:
 
     def covers(self, other: Range) -> bool:
         known = ~np.isnan(self.low) & ~np.isnan(other.low)
-        return bool(np.all(other.low[known] >= self.low[known] - 1e-9) and np.all(other.high[known] <= self.high[known] + 1e-9))
+        resting = np.isnan(self.low)  # only NaN fits there, as in contains
+        return bool(
+            np.all(other.low[known] >= self.low[known] - 1e-9)
+            and np.all(other.high[known] <= self.high[known] + 1e-9)
+            and np.all(np.isnan(other.low[resting]))
+        )
 
     def describe(self) -> str:
         if np.array_equal(self.low, self.high, equal_nan=True):

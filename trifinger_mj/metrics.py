@@ -67,15 +67,20 @@ def bootstrap_compare(samples: np.ndarray, baseline: np.ndarray, ratio: bool = F
     if samples.size == 0 or baseline.size == 0:
         return float("nan"), float("nan"), float("nan")
 
+    if ratio and baseline.mean() == 0:  # a baseline with no area: no ratio to give
+        return float("nan"), float("nan"), float("nan")
+
     def compare(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return a / b if ratio else a - b
 
     value = float(compare(samples.mean(), baseline.mean()))
+    if samples.size == 1 and baseline.size == 1:
+        return value, value, value
     rng = np.random.default_rng(seed)
     ours = samples[rng.integers(0, samples.size, (resamples, samples.size))].mean(axis=1)
     theirs = baseline[rng.integers(0, baseline.size, (resamples, baseline.size))].mean(axis=1)
-    if samples.size == 1 and baseline.size == 1:
-        return value, value, value
+    if ratio:  # resamples that drew only zero-area baseline seeds have no ratio
+        ours, theirs = ours[theirs != 0], theirs[theirs != 0]
     tail = 100 * (1 - confidence) / 2
     low, high = np.percentile(compare(ours, theirs), [tail, 100 - tail])
     return value, float(low), float(high)

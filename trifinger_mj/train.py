@@ -28,10 +28,13 @@ def run_dirname(overrides: str, transfer_source: str | None = None) -> str:
     '=', stays out of folder names)."""
     name = overrides.replace("/", "_") or "defaults"
     if transfer_source:
-        parts = [p for p in Path(str(transfer_source)).parts if p != "checkpoints" and not p.endswith(".pt")]
-        run = next((p for p in reversed(parts) if not p.startswith("seed=")), "source")
+        # One spelling per source (relative or absolute, trailing '/'), and a source's seed folders share
+        # one tag, so that `transfer.source=.../seed=${seed}` keeps a sweep's seeds in one condition.
+        path = Path(str(transfer_source)).expanduser().resolve()
+        unseeded = [p for p in path.parts if not p.startswith("seed=")]
+        run = next((p for p in reversed(unseeded) if p != "checkpoints" and not p.endswith(".pt")), "source")
         readable = re.sub(r"[^A-Za-z0-9_.-]+", "_", run).strip("_")[:32]
-        name += f",from={readable}-{_digest(str(transfer_source), 6)}"
+        name += f",from={readable}-{_digest('/'.join(unseeded), 6)}"
     if len(name) > MAX_DIRNAME:  # a file system allows 255 bytes per folder name
         name = f"{name[: MAX_DIRNAME - 9]}-{_digest(name, 8)}"
     return name

@@ -338,6 +338,7 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
         save_checkpoint(final)
         summary = {"env_steps": loop["env_steps"], "episodes": loop["episodes"], "updates": agent.num_updates,
                    "wall_time_s": loop["wall_time"], "stage_switches": curriculum.switches,
+                   "curriculum_stages": list(config.curriculum.stages),
                    "transfer": transfer_info, "final_eval": final_eval,
                    "best_eval": {"env_step": loop["best_eval_step"], "fractional_success_mean": loop["best_eval"]}}
         summary_path.write_text(json.dumps(summary, indent=2))
