@@ -109,7 +109,7 @@ def per_seed_metrics(run: Run, window: int, threshold: float, count_source_steps
     """Start and time to threshold are taken on the target task: the final curriculum stage's episodes (all
     of a run without a curriculum), with steps counted from the run's start. Final and area: the whole run."""
     target = run.stages == run.target_stage  # empty for a run that never got there: no start, never reached
-    ttt = metrics.time_to_threshold(run.steps[target], run.values[target], threshold, window) if target.any() else None
+    ttt = metrics.time_to_threshold(run.steps[target], run.values[target], threshold, window)
     extra_steps = run.source_steps if count_source_steps else 0
     return {
         "start": metrics.jump_start(run.values[target], window) if target.any() else float("nan"),
@@ -130,15 +130,9 @@ def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float
         raise ValueError(f"baseline condition {baseline!r} not found; conditions: {sorted(conditions)}")
     per_seed = {c: [per_seed_metrics(r, window, threshold, count_source_steps) for r in rs] for c, rs in conditions.items()}
     base = per_seed.get(baseline, [])
-
     results = {}
     for condition, seeds in per_seed.items():
-
-        def against_baseline(key: str, ratio: bool = False) -> tuple[float, float, float]:
-            if condition == baseline:  # itself: exactly no difference, not two resamplings of one group
-                return (1.0, 1.0, 1.0) if ratio else (0.0, 0.0, 0.0)
-            return metrics.bootstrap_compare([m[key] for m in seeds], [m[key] for m in base], ratio=ratio)
-
+        itself = condition == baseline
         reached = sum(m["time_to_threshold"] is not None for m in seeds)
         # A run that never reached the threshold counts with its length: the mean is then a lower bound.
         steps_to_threshold = [m["length"] if m["time_to_threshold"] is None else m["time_to_threshold"] for m in seeds]
@@ -147,9 +141,9 @@ def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float
             "start": metrics.bootstrap_ci([m["start"] for m in seeds]),
             "final": metrics.bootstrap_ci([m["final"] for m in seeds]),
             "area": metrics.bootstrap_ci([m["area"] for m in seeds]),
-            "jump_start": against_baseline("start"),
-            "asymptotic_gain": against_baseline("final"),
-            "transfer_ratio": against_baseline("area", ratio=True),
+            "jump_start": against(seeds, base, "start", itself=itself),
+            "asymptotic_gain": against(seeds, base, "final", itself=itself),
+            "transfer_ratio": against(seeds, base, "area", ratio=True, itself=itself),
             "time_to_threshold": metrics.bootstrap_ci(steps_to_threshold) if reached else (np.nan, np.nan, np.nan),
             "reached": reached,
             "per_seed": seeds,
@@ -157,19 +151,26 @@ def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float
     return results
 
 
+def against(seeds: list[dict], base: list[dict], key: str, ratio: bool = False,
+            itself: bool = False) -> tuple[float, float, float]:
+    """A condition's mean minus (or over) the baseline's, with a bootstrap CI that resamples both."""
+    if itself:  # the baseline against itself: exactly no difference, not two resamplings of one group
+        return (1.0, 1.0, 1.0) if ratio else (0.0, 0.0, 0.0)
+    return metrics.bootstrap_compare([m[key] for m in seeds], [m[key] for m in base], ratio=ratio)
+
+
 def learning_speed(run: Run, levels: list[float], window: int) -> dict[float, dict[str, float | None]]:
     """Per level: env steps and wall time until the rolling training curve, and until a deterministic
     evaluation during training, first reached it (None where it never did). The training curve counts as
     in time_to_threshold: full windows of the final stage's episodes."""
     target = np.nonzero(run.stages == run.target_stage)[0]
-    smoothed = metrics.rolling_mean(run.values[target], window)
     speed = {}
     for level in levels:
         row: dict[str, float | None] = {"train_steps": None, "train_minutes": None,
                                         "eval_steps": None, "eval_minutes": None}
-        reached = np.nonzero(smoothed[window - 1 :] >= level)[0] + window - 1
-        if reached.size:
-            episode = target[reached[0]]
+        reached = metrics.first_reaching(run.values[target], level, window)
+        if reached is not None:
+            episode = target[reached]
             row["train_steps"], row["train_minutes"] = float(run.steps[episode]), run.wall_times[episode] / 60
         evaluated = [step for step, value in run.eval_curve if value >= level]
         if evaluated:  # evaluations run at an episode's end, whose wall time episodes.csv has

@@ -31,14 +31,19 @@ def asymptotic(values: np.ndarray, window: int) -> float:
     return float(np.mean(np.asarray(values, dtype=float)[-window:]))
 
 
-def time_to_threshold(steps: np.ndarray, values: np.ndarray, threshold: float, window: int) -> float | None:
-    """Env steps until the rolling mean of `window` episodes first reaches `threshold`; None if it never does.
+def first_reaching(values: np.ndarray, threshold: float, window: int) -> int | None:
+    """The first episode whose rolling mean of `window` episodes reaches `threshold`; None if none does.
 
     Only full windows count: otherwise one lucky first episode would "reach" the threshold at once.
     """
-    smoothed = rolling_mean(values, window)[window - 1 :]
-    reached = np.nonzero(smoothed >= threshold)[0]
-    return float(np.asarray(steps)[reached[0] + window - 1]) if reached.size else None
+    reached = np.nonzero(rolling_mean(values, window)[window - 1 :] >= threshold)[0]
+    return int(reached[0]) + window - 1 if reached.size else None
+
+
+def time_to_threshold(steps: np.ndarray, values: np.ndarray, threshold: float, window: int) -> float | None:
+    """Env steps until the rolling mean first reaches `threshold` (full windows only); None if it never does."""
+    episode = first_reaching(values, threshold, window)
+    return None if episode is None else float(np.asarray(steps)[episode])
 
 
 def area_under_curve(steps: np.ndarray, values: np.ndarray, window: int, horizon: float | None = None) -> float:
