@@ -4,7 +4,8 @@
 
 MuJoCo's own step timer (mjTIMER_STEP) gives the time spent inside mj_step during the env run, and the
 mj_kinematics call that brings positions up to date after each step is timed beside it (MuJoCo keeps no
-timer for it), so the share outside MuJoCo comes from the same run. CausalWorld's figures are the spec's measurements on this machine
+timer for it), so the share outside MuJoCo comes from the same run. CausalWorld's figures are the
+spec's measurements on this machine
 (it is not installed here).
 """
 
@@ -19,6 +20,7 @@ import numpy as np
 import torch
 
 import trifinger_mj  # noqa: F401  (registers the envs)
+from trifinger_mj.bench.train import PartTimer
 from trifinger_mj.sim import TriFingerSim
 
 CAUSALWORLD_STEPS_PER_S = {10: 285.0, 3: 650.0}  # spec: measured on this machine
@@ -35,16 +37,8 @@ def env_run(env_id: str, skip_frame: int, steps: int, seed: int = 0) -> dict[str
     in_mujoco = 0.0
     resets = 0
     reset_time = 0.0
-    kinematics = mujoco.mj_kinematics
-
-    def timed_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        nonlocal in_mujoco
-        t = time.perf_counter()
-        kinematics(model, data)
-        in_mujoco += time.perf_counter() - t
-
-    mujoco.mj_kinematics = timed_kinematics  # the sim calls it as mujoco.mj_kinematics
-    try:
+    timer = PartTimer()
+    with timer.patched([(mujoco, "mj_kinematics", "kinematics")]):  # the sim calls it as mujoco.mj_kinematics
         start = time.perf_counter()
         for action in actions:
             _, _, terminated, truncated, _ = env.step(action)
@@ -54,10 +48,8 @@ def env_run(env_id: str, skip_frame: int, steps: int, seed: int = 0) -> dict[str
                 env.reset()
                 reset_time += time.perf_counter() - t
                 resets += 1
-        in_mujoco += data.timer[_STEP_TIMER].duration
+        in_mujoco += data.timer[_STEP_TIMER].duration + timer.seconds["kinematics"]
         elapsed = time.perf_counter() - start
-    finally:
-        mujoco.mj_kinematics = kinematics
     env.close()
     return {
         "steps_per_s": steps / elapsed,
