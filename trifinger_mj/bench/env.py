@@ -5,8 +5,7 @@
 MuJoCo's own step timer (mjTIMER_STEP) gives the time spent inside mj_step during the env run, and the
 mj_kinematics call that brings positions up to date after each step is timed beside it (MuJoCo keeps no
 timer for it), so the share outside MuJoCo comes from the same run. CausalWorld's figures are the
-spec's measurements on this machine
-(it is not installed here).
+spec's measurements on this machine (it is not installed here).
 """
 
 from __future__ import annotations
