@@ -12,7 +12,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from trifinger_mj.paths import data_dir
-from trifinger_mj.training import config_from_dict
+from trifinger_mj.config import config_from_dict
 
 CONF = data_dir("conf")
 TASKS = sorted(p.stem for p in (CONF / "task").glob("*.yaml"))

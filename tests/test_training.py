@@ -16,7 +16,8 @@ from trifinger_mj.curriculum import STAGE_NAMES, CurriculumConfig
 from trifinger_mj.env import PhysicsError, TriFingerEnv
 from trifinger_mj.evaluation import EvalConfig
 from trifinger_mj.run_log import RunLog
-from trifinger_mj.training import EXIT_CODE_PREEMPTED, TaskConfig, TrainConfig, TrainingError, train
+from trifinger_mj.config import TaskConfig, TrainConfig
+from trifinger_mj.training import EXIT_CODE_PREEMPTED, TrainingError, train
 from trifinger_mj.transfer import TransferConfig, apply_transfer
 
 TINY_AGENT = SACConfig(hidden_sizes=(32, 32), batch_size=32, learning_starts=50, buffer_size=10_000, device="cpu")

@@ -32,7 +32,7 @@ from trifinger_mj.agent.checkpoint import load, read_extra
 from trifinger_mj.analyze import plot_trace
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import episodes_of, run_episodes, settle_times, start_sensitivity, summarize
-from trifinger_mj.training import TrainConfig, config_from_dict
+from trifinger_mj.config import TrainConfig, config_from_dict
 from trifinger_mj.transfer import CHECKPOINT_NAMES, resolve_source
 
 SPLIT_FIELDS = ("split", "episodes", "fractional_success_mean", "fractional_success_std",

@@ -16,7 +16,8 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from trifinger_mj.paths import data_dir
-from trifinger_mj.training import TrainingError, config_from_dict, train
+from trifinger_mj.config import config_from_dict
+from trifinger_mj.training import TrainingError, train
 
 
 MAX_DIRNAME = 200

@@ -10,27 +10,25 @@ where it was.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import signal
 import time
 from collections import deque
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 import torch
 
-from trifinger_mj import interventions as iv
-from trifinger_mj.agent import RESUME, SAC, ReplayBuffer, SACConfig, load, save
+from trifinger_mj.agent import RESUME, SAC, ReplayBuffer, load, save
 from trifinger_mj.agent.checkpoint import read_extra
-from trifinger_mj.curriculum import STAGE_NAMES, Curriculum, CurriculumConfig
-from trifinger_mj.env import PhysicsError, TriFingerEnv
-from trifinger_mj.evaluation import EvalConfig, run_episodes, summarize
+from trifinger_mj.config import TrainConfig, changed_settings, config_to_dict
+from trifinger_mj.curriculum import Curriculum
+from trifinger_mj.env import PhysicsError
+from trifinger_mj.evaluation import run_episodes, summarize
 from trifinger_mj.run_log import RunLog
-from trifinger_mj.transfer import TransferConfig, apply_transfer
+from trifinger_mj.transfer import apply_transfer
 
 RECENT_EPISODES = 20  # episodes in the console's and TensorBoard's rolling success rate
 EXIT_CODE_PREEMPTED = 143  # 128 + SIGTERM: the scheduler may requeue the job
@@ -38,105 +36,6 @@ EXIT_CODE_PREEMPTED = 143  # 128 + SIGTERM: the scheduler may requeue the job
 
 class TrainingError(RuntimeError):
     """Training cannot go on (non-finite loss, physics blow-up); the last good checkpoint is kept."""
-
-
-@dataclass(frozen=True)
-class TaskConfig:
-    name: str
-    env: Mapping[str, Any] = field(default_factory=dict)  # TriFingerEnv arguments except the distribution
-    stages: Mapping[str, str] = field(default_factory=dict)  # stage name -> distribution in spaces.yaml
-    ood: str | None = None  # the out-of-distribution test distribution
-
-    def __post_init__(self) -> None:
-        unknown = [s for s in self.stages if s not in STAGE_NAMES]
-        if unknown:
-            raise ValueError(f"task {self.name}: unknown stages {unknown}; allowed: {list(STAGE_NAMES)}")
-        if "distribution" in self.env:
-            raise ValueError(f"task {self.name}: set stage distributions in task.stages, not task.env.distribution")
-        for name in [*self.stages.values(), *([self.ood] if self.ood else [])]:
-            iv.distribution(name)  # raises with the allowed names
-
-    def make_env(self, stage: str) -> TriFingerEnv:
-        return TriFingerEnv(**self.env, distribution=self.stages[stage])
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    task: TaskConfig
-    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
-    transfer: TransferConfig = field(default_factory=TransferConfig)
-    agent: SACConfig = field(default_factory=SACConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
-    seed: int = 0
-    total_steps: int = 20_000
-    checkpoint_every: int = 10_000
-    log_every: int = 1_000
-    save_replay: bool = False
-    torch_threads: int = 1
-    quiet: bool = False
-
-    def __post_init__(self) -> None:
-        if self.total_steps < 1:
-            raise ValueError(f"total_steps={self.total_steps!r} must be positive")
-        for name in ("checkpoint_every", "log_every", "torch_threads"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}={getattr(self, name)!r} must be a positive integer")
-        missing = [s for s in self.curriculum.stages if s not in self.task.stages]
-        if missing:
-            raise ValueError(
-                f"curriculum {self.curriculum.name} needs stages {missing}, which task {self.task.name} "
-                f"does not define (it has {list(self.task.stages)})"
-            )
-        self.curriculum.switch_points(self.total_steps)  # raises on bad switch points
-
-
-def config_from_dict(cfg: Mapping[str, Any]) -> TrainConfig:
-    """Typed configs from a composed run config as plain containers (what train.py and checkpoints hold)."""
-
-    def without_name(section: Mapping[str, Any]) -> dict[str, Any]:
-        return {k: v for k, v in section.items() if k != "name"}
-
-    task = cfg["task"]
-    return TrainConfig(
-        task=TaskConfig(name=task["name"], env=task["env"], stages=task["stages"], ood=task["ood"]),
-        curriculum=CurriculumConfig(**cfg["curriculum"]),
-        transfer=TransferConfig(**without_name(cfg["transfer"])),
-        agent=SACConfig(**without_name(cfg["agent"])),
-        eval=EvalConfig(**cfg["eval"]),
-        **{key: cfg[key] for key in ("seed", "total_steps", "checkpoint_every", "log_every", "save_replay",
-                                     "torch_threads", "quiet")},
-    )
-
-
-# Settings a resumed run may change. All but total_steps leave what is learned alone; total_steps extends the
-# run, and where the learning rate falls to lr_final or switch_at is left to split the run evenly, those
-# schedules are spread over the new length from then on.
-RUNTIME_SETTINGS = ("total_steps", "checkpoint_every", "log_every", "torch_threads", "quiet", "agent.device")
-
-
-def _changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str = "") -> list[str]:
-    changed = []
-    for key in sorted(saved.keys() | current.keys()):
-        name = f"{prefix}{key}"
-        a, b = saved.get(key), current.get(key)
-        if isinstance(a, Mapping) and isinstance(b, Mapping):
-            changed += _changed_settings(a, b, f"{name}.")
-        elif a != b and name not in RUNTIME_SETTINGS:
-            changed.append(f"{name}: {a!r} -> {b!r}")
-    return changed
-
-
-def config_to_dict(config: TrainConfig) -> dict[str, Any]:
-    """The inverse of config_from_dict, as plain containers (stored in every checkpoint)."""
-
-    def plain(value: Any) -> Any:
-        if isinstance(value, Mapping):
-            return {k: plain(v) for k, v in value.items()}
-        if isinstance(value, (list, tuple)):
-            return [plain(v) for v in value]
-        return value
-
-    return plain(dataclasses.asdict(config))
 
 
 def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -150,7 +49,7 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
     latest, final, best = checkpoints / "latest.pt", checkpoints / "final.pt", checkpoints / "best.pt"
     summary_path = run_dir / "summary.json"
     if final.exists() and summary_path.exists():
-        changed = _changed_settings(read_extra(final)["config"], config_to_dict(config))
+        changed = changed_settings(read_extra(final)["config"], config_to_dict(config))
         if changed:  # e.g. fine-tuning from another source into the same folder: not the run asked for
             raise ValueError(f"{run_dir} holds a finished run with other settings ({', '.join(changed)}); "
                              "train into another out_dir")
@@ -179,7 +78,7 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
     replay_note = None
     if latest.exists():
         # Settings first: a changed network size would otherwise surface as a checkpoint shape error.
-        changed = _changed_settings(read_extra(latest)["config"], config_to_dict(config))
+        changed = changed_settings(read_extra(latest)["config"], config_to_dict(config))
         if changed:
             raise ValueError(f"{run_dir} holds a run with other settings ({', '.join(changed)}); "
                              "resume it with its own settings or train into another out_dir")

@@ -21,7 +21,7 @@ import time
 from collections import defaultdict
 from collections.abc import Callable, Iterator, Sequence
 
-from trifinger_mj import training
+from trifinger_mj import config as run_config, training
 from trifinger_mj.agent import SAC, ReplayBuffer
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.run_log import CsvLog, RunLog
@@ -88,7 +88,7 @@ class PartTimer:
                 setattr(owner, name, function)
 
 
-def compose(overrides: Sequence[str]) -> training.TrainConfig:
+def compose(overrides: Sequence[str]) -> run_config.TrainConfig:
     """The typed config `python -m trifinger_mj.train OVERRIDES` would run."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
@@ -98,10 +98,10 @@ def compose(overrides: Sequence[str]) -> training.TrainConfig:
 
     with initialize_config_dir(config_dir=str(data_dir("conf")), version_base="1.3"):
         cfg = hydra_compose(config_name="config", overrides=list(overrides))
-    return training.config_from_dict(OmegaConf.to_container(cfg, resolve=True))
+    return run_config.config_from_dict(OmegaConf.to_container(cfg, resolve=True))
 
 
-def profile(config: training.TrainConfig) -> tuple[float, PartTimer]:
+def profile(config: run_config.TrainConfig) -> tuple[float, PartTimer]:
     """Train `config` in a temporary folder with every part timed; returns the wall time and the timer."""
     timer = PartTimer()
     with timer.patched(PARTS), tempfile.TemporaryDirectory() as run_dir:
