@@ -3,22 +3,24 @@
 # A space maps intervention variables to [low, high] bounds. Each bound is a number (the same for every
 # dimension) or a list: either the variable's full dimension or a shorter list that is repeated
 # (joint_positions take three values per finger). A fixed value is written as a single number or list.
-# `null` in goal_position's z means "resting on the floor" (half the goal's height).
+# A goal resting on the table is spelled the same everywhere: goal_position's z `null`, z left out ([r, theta]),
+# or z equal to half the goal's height. A space whose z bound is `null` (A, B) keeps the goal resting; one with
+# a z range (paper) also admits other heights.
 # `isotropic: true` samples one value for all dimensions (a cube instead of a cuboid).
 # `base: NAME` starts from another entry and overrides its variables.
 #
 # Angles in rad, lengths in m, masses in kg. Positions are cylindrical: (r, theta) about the arena centre;
-# goal z is the centre's height above the floor.
+# goal z is the centre's height above the table (the floor).
 
 spaces:
-  # CausalWorld's pushing spaces (space A trains, space B is held out). Block friction has no space in
-  # CausalWorld's pushing task; it is given the floor's ranges here.
+  # CausalWorld's pushing spaces (space A trains, space B is held out). They do not vary the block's
+  # friction (CausalWorld's pushing task has no space for it), so neither do these: it stays at its default
+  # 1.0, and protocols P10/P11 ("all") leave it alone, as CausalWorld's do.
   A:
     joint_positions: [[-1.57, -1.2, -3.0], [-0.69, 0.0, 0.0]]
     block_size: [0.055, 0.075]
     goal_size: [0.055, 0.075]
     block_mass: [0.015, 0.045]
-    block_friction: [0.3, 0.6]
     floor_friction: [0.3, 0.6]
     block_position: [[0.0, -3.141592653589793], [0.11, 3.141592653589793]]
     block_yaw: [-3.141592653589793, 3.141592653589793]
@@ -29,7 +31,6 @@ spaces:
     block_size: [0.075, 0.095]
     goal_size: [0.075, 0.095]
     block_mass: [0.045, 0.1]
-    block_friction: [0.6, 0.8]
     floor_friction: [0.6, 0.8]
     block_position: [[0.11, -3.141592653589793], [0.15, 3.141592653589793]]
     block_yaw: [-3.141592653589793, 3.141592653589793]
@@ -37,13 +38,14 @@ spaces:
     goal_yaw: [-3.141592653589793, 3.141592653589793]
   # A_B, CausalWorld's pushing default, is the per-dimension union of A and B (built in code).
 
-  # Everything the paper's tasks and their out-of-distribution evaluations reach.
+  # Everything the paper's tasks and their out-of-distribution evaluations reach. The paper varies no
+  # friction; block friction spans the floor's range of A and B up to its default 1.0.
   paper:
     joint_positions: [[-1.57, -1.2, -3.0], [1.0, 1.57, 3.0]]
     block_size: [0.015, 0.115]
     goal_size: [0.015, 0.115]
     block_mass: [0.015, 0.6]
-    block_friction: [0.3, 0.8]
+    block_friction: [0.3, 1.0]
     floor_friction: [0.3, 0.8]
     block_position: [[0.0, -3.141592653589793], [0.15, 3.141592653589793]]
     block_yaw: [-3.141592653589793, 3.141592653589793]
@@ -119,7 +121,8 @@ distributions:
 
 # CausalWorld's pushing evaluation protocols, adapted to these variables: each draws the listed variables
 # from space A or B once, right after reset, on top of the evaluated task's fixed configuration.
-# `all` draws every variable of the space.
+# `all` draws every variable of the space: start pose, block size (the goal's follows), mass, floor friction,
+# block and goal poses; not the block's friction, which CausalWorld's pushing protocols leave at its default.
 protocols:
   P0: {}
   P1: {block_mass: A}

@@ -93,6 +93,10 @@ def test_render_rgb_array_offscreen():
     env.close()
     assert frame.shape == (64, 96, 3) and frame.dtype == np.uint8
     assert frame.std() > 5  # a scene, not a blank buffer
+    env = gym.make("TriFingerPush-v0", render_mode="rgb_array", width=700, height=500)  # beyond 640 x 480
+    env.reset(seed=0)
+    assert env.render().shape == (500, 700, 3)
+    env.close()
 
 
 def test_physics_blow_up_raises(tmp_path, monkeypatch):
@@ -124,8 +128,39 @@ def test_a_non_finite_action_is_an_error_not_a_silent_zero():
     action[4] = np.nan
     with pytest.raises(ValueError, match=r"action \[0.0, 0.0, 0.0, 0.0, nan.* is not finite"):
         env.step(action)
-    with pytest.raises(ValueError, match=r"action has shape \[1, 9\]; expected \[9\]"):
-        env.step(np.zeros((1, 9), np.float32))
+    with pytest.raises(ValueError, match=r"action \[None, .*\] is not numeric"):
+        env.step(np.array([None] * 9))
+
+
+@pytest.mark.parametrize("action, shape", [
+    (0.2, r"\(\)"), (np.float32(0.2), r"\(\)"), (np.full(1, 0.2, np.float32), r"\(1,\)"), ([0.2], r"\(1,\)"),
+    (np.zeros(8, np.float32), r"\(8,\)"), (np.zeros(10, np.float32), r"\(10,\)"),
+    (np.zeros((1, 9), np.float32), r"\(1, 9\)"), (np.zeros((9, 1)), r"\(9, 1\)"), ([[0.0] * 9], r"\(1, 9\)"),
+])
+def test_an_action_of_the_wrong_shape_is_refused_not_broadcast(action, shape):
+    env = gym.make("TriFingerPush-v0")
+    env.reset(seed=0)
+    before = env.unwrapped.sim.data.qpos.copy()
+    with pytest.raises(ValueError, match=rf"action has shape {shape}; expected shape \(9,\), one value per joint"):
+        env.step(action)
+    np.testing.assert_array_equal(env.unwrapped.sim.data.qpos, before)  # nothing was stepped
+    assert env.unwrapped._steps == 0
+    with pytest.raises(ValueError, match=r"action .* is not an array of numbers; expected shape \(9,\)"):
+        env.step([[0.0] * 5, [0.0] * 4])
+
+
+def test_an_action_may_be_any_sequence_of_nine_numbers():
+    env = gym.make("TriFingerPush-v0")
+    env.reset(seed=0)
+    a = env.step(np.full(9, 0.3, np.float32))[0]
+    env.reset(seed=0)
+    b = env.step([0.3] * 9)[0]
+    env.reset(seed=0)
+    c = env.step(np.full(9, 0.3))[0]  # float64
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    np.testing.assert_allclose(a, c, atol=1e-6)
+    assert env.action_space.shape == (9,)
+    env.step(env.action_space.sample())
 
 
 def test_env_benchmark_counts_the_kinematics_as_mujoco_time_and_restores_it():

@@ -35,7 +35,41 @@ def test_causalworld_spaces_match_spec():
     np.testing.assert_allclose(ab["block_size"].high, 0.095)
     np.testing.assert_allclose(ab["floor_friction"].low, 0.3)
     np.testing.assert_allclose(ab["floor_friction"].high, 0.8)
-    assert set(ab) == set(iv.VARIABLES)
+    assert set(ab) == set(iv.VARIABLES) - {"block_friction"}  # CausalWorld's pushing spaces do not vary it
+
+
+def test_default_frictions_lie_in_the_spaces_that_vary_them():
+    from trifinger_mj.sim import DEFAULT_BLOCK_FRICTION, DEFAULT_FLOOR_FRICTION
+
+    assert DEFAULT_BLOCK_FRICTION == 1.0 and DEFAULT_FLOOR_FRICTION == 0.5  # CausalWorld's simulated values
+    for name in ("A", "B", "A_B"):
+        assert "block_friction" not in iv.space(name)
+    assert iv.space("paper")["block_friction"].contains(np.array([DEFAULT_BLOCK_FRICTION]))
+    assert iv.space("A")["floor_friction"].contains(np.array([DEFAULT_FLOOR_FRICTION]))
+    assert iv.space("paper")["floor_friction"].contains(np.array([DEFAULT_FLOOR_FRICTION]))
+    env = gym.make("TriFingerPush-v0")  # space A_B
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"block_friction cannot be intervened on in this space"):
+        env.unwrapped.do_intervention({"block_friction": 0.5})
+    env = gym.make("TriFingerPush-v0", intervention_space="paper")
+    env.reset(seed=0, options={"interventions": {"block_friction": 1.0}})  # the default is a valid value
+    assert env.unwrapped.sim.block_friction == 1.0
+
+
+@pytest.mark.parametrize("name, source", [("P10", "A"), ("P11", "B")])
+def test_protocols_p10_p11_draw_what_causalworld_does_and_leave_block_friction(name, source):
+    dist = iv.protocol(name, iv.distribution("paper_fixed"))
+    assert "block_friction" not in dist
+    for variable in ("joint_positions", "block_size", "block_mass", "floor_friction", "block_position",
+                     "block_yaw", "goal_position", "goal_yaw"):
+        np.testing.assert_array_equal(dist[variable].low, iv.space(source)[variable].low)
+    env = gym.make("TriFingerPush-v0", intervention_space="paper", distribution=dist)
+    frictions = set()
+    for seed in range(5):
+        env.reset(seed=seed)
+        assert env.unwrapped.sim.block_friction == 1.0
+        frictions.add(env.unwrapped.sim.floor_friction)
+    assert len(frictions) == 5  # the floor's friction is drawn, the block's is not
 
 
 def test_paper_distributions_match_table1():
@@ -77,11 +111,18 @@ def test_unknown_space_and_distribution_names():
         ({"block_mass": 5.0}, r"block_mass: value 5 is outside the allowed range \[0.015, 0.1\]"),
         ({"block_size": [0.06, 0.06, 0.2]}, r"block_size: value \[0.06, 0.06, 0.2\] is outside the allowed range"),
         ({"joint_positions": [2.0] * 9}, r"joint_positions: value .* is outside the allowed range"),
-        ({"goal_position": [0.3, 0.0, float("nan")]}, r"goal_position: value .* is outside the allowed range"),
+        ({"goal_position": [0.3, 0.0, float("nan")]},
+         r"goal_position \(cylindrical r, theta, z .*\): value \[0.3, 0, nan\] is outside the allowed range "
+         r"\[0, -3.142\] to \[0.15, 3.142\] with z resting on the table"),
+        ({"goal_position": [0.05, 0.0, 0.0, 1.0]}, r"goal_position \(cylindrical .*\): expected 3 values \(or 2"),
+        ({"block_position": [0.3, 0.0]}, r"block_position \(cylindrical r, theta about the arena centre, in m "
+                                         r"and rad\): value \[0.3, 0\] is outside"),
         ({"block_mass": "heavy"}, r"block_mass: value 'heavy' is not numeric"),
         ({"block_mass": float("nan")}, r"block_mass: value nan is not finite"),
         ({"goal_size": [0.06] * 3}, r"goal_size is tied to block_size"),
-        ({"goal_position": [0.05, 0.0, 0.2]}, r"goal_position: value .* sets a height this space keeps resting"),
+        ({"goal_position": [0.05, 0.0, 0.2]}, r"goal_position \(.*\): z = 0.2 m does not rest the goal on the "
+                                              r"table, .* give z = 0.0325 m \(half the goal's 0.065 m height\)"),
+        ({"goal_position": [0.05, 0.0, 0.0325], "block_size": [0.07] * 3}, r"z = 0.0325 m does not rest the goal"),
     ],
 )
 def test_bad_interventions_raise_and_change_nothing(values, message):
@@ -108,6 +149,54 @@ def test_space_limits_what_can_be_intervened_on():
 def test_a_distribution_may_not_raise_a_goal_the_space_keeps_on_the_floor():
     with pytest.raises(ValueError):
         gym.make("TriFingerPush-v0", distribution={"goal_position": [[0.0, -PI, 0.05], [0.1, PI, 0.05]]})
+
+
+@pytest.mark.parametrize("space, r", [("A", 0.05), ("B", 0.13), ("A_B", 0.05), ("paper", 0.05)])
+def test_a_resting_goal_is_spelled_the_same_in_every_space(space, r):
+    env = gym.make("TriFingerPush-v0", intervention_space=space).unwrapped
+    sim = env.sim
+    on_table = [r * np.cos(0.5), r * np.sin(0.5), FLOOR_HEIGHT + 0.0325]  # half the 0.065 m goal
+    for spelling in ([r, 0.5, float("nan")], [r, 0.5, None], [r, 0.5], [r, 0.5, 0.0325]):
+        env.reset(seed=0, options={"interventions": {"goal_position": spelling}})
+        np.testing.assert_allclose(sim.goal_position, on_table, atol=1e-12)
+        env.reset(seed=0)
+        checked = env.do_intervention({"goal_position": spelling})
+        assert np.isnan(checked["goal_position"][2])  # every spelling means "resting"
+        np.testing.assert_allclose(sim.goal_position, on_table, atol=1e-12)
+        env.do_intervention({"block_size": [0.075] * 3})  # a resting goal stays on the table as it grows
+        assert sim.goal_position[2] == pytest.approx(FLOOR_HEIGHT + 0.0375)
+    # An explicit z is compared with the height the goal has after the intervention.
+    env.reset(seed=0)
+    env.do_intervention({"goal_position": [r, 0.5, 0.0375], "block_size": [0.075] * 3})
+    assert sim.goal_position[2] == pytest.approx(FLOOR_HEIGHT + 0.0375)
+    env.reset(seed=0, options={"interventions": {"goal_position": [r, 0.5, 0.0375], "block_size": [0.075] * 3}})
+    assert sim.goal_position[2] == pytest.approx(FLOOR_HEIGHT + 0.0375)
+    # A goal above the table: only a space with a height range admits it.
+    env.reset(seed=0)
+    if space == "paper":
+        env.do_intervention({"goal_position": [r, 0.5, 0.1]})
+        assert sim.goal_position[2] == pytest.approx(FLOOR_HEIGHT + 0.1)
+    else:
+        with pytest.raises(ValueError, match=r"z = 0.1 m does not rest the goal on the table"):
+            env.do_intervention({"goal_position": [r, 0.5, 0.1]})
+
+
+def test_a_resting_goal_must_fit_a_spaces_height_range():
+    env = gym.make("TriFingerPush-v0", intervention_space={"goal_position": [[0.0, -PI, 0.05], [0.15, PI, 0.1]]})
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"resting on the table puts the goal's centre at z = 0.0325 m \(half its "
+                                         r"height\), outside the allowed range 0.05 to 0.1 m"):
+        env.unwrapped.do_intervention({"goal_position": [0.05, 0.0]})
+    env.unwrapped.do_intervention({"goal_position": [0.05, 0.0, 0.06]})
+
+
+def test_a_distributions_fixed_goal_height_on_the_table_reads_as_resting():
+    dist = {"block_size": 0.075, "goal_position": [0.08, 1.0, 0.0375]}  # paper_fixed's spelling
+    env = gym.make("TriFingerPush-v0", distribution=dist)  # space A_B keeps the goal resting
+    env.reset(seed=0)
+    assert env.unwrapped.sim.goal_position[2] == pytest.approx(FLOOR_HEIGHT + 0.0375)
+    with pytest.raises(ValueError, match=r"distribution: goal_position \(cylindrical r, theta, z"):
+        gym.make("TriFingerPush-v0", distribution={**dist, "block_size": [0.06, 0.075]})  # not every draw rests
 
 
 def test_distribution_outside_space_fails_at_construction():

@@ -70,7 +70,7 @@ def test_context_aware_observation_appends_mass_and_friction():
     obs, _ = env.reset(seed=0, options={"interventions": {"block_mass": 0.6}})
     assert obs.shape == (58,) and env.observation_space.shape == (58,)
     assert obs[56] == pytest.approx(1.0)  # top of the paper space's mass range [0.015, 0.6]
-    assert obs[57] == pytest.approx(normalize(1.0, 0.3, 0.8), abs=1e-6)
+    assert obs[57] == pytest.approx(normalize(1.0, 0.3, 1.0), abs=1e-6)  # the default, top of [0.3, 1.0]
 
 
 def test_fractional_success_spec_values():

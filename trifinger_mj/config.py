@@ -8,15 +8,20 @@ fails before a run folder exists.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from trifinger_mj import interventions as iv
 from trifinger_mj.agent import SACConfig
+from trifinger_mj.checks import InvalidValue, check, is_bool, is_int, non_negative_int, positive_int
 from trifinger_mj.curriculum import STAGE_NAMES, CurriculumConfig
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import EvalConfig
 from trifinger_mj.transfer import TransferConfig
+
+# What task.env may set: TriFingerEnv's arguments, less the distribution (task.stages names those).
+ENV_ARGUMENTS = tuple(p for p in inspect.signature(TriFingerEnv.__init__).parameters if p not in ("self", "distribution"))
 
 
 @dataclass(frozen=True)
@@ -27,16 +32,41 @@ class TaskConfig:
     ood: str | None = None  # the out-of-distribution test distribution
 
     def __post_init__(self) -> None:
+        check("task.", [
+            ("name", lambda v: isinstance(v, str) and v != "", "a non-empty string"),
+            ("env", lambda v: isinstance(v, Mapping), "a mapping of TriFingerEnv arguments"),
+            ("stages", lambda v: isinstance(v, Mapping) and all(isinstance(d, str) for d in v.values()),
+             "a mapping of stage name -> distribution name"),
+            ("ood", lambda v: v is None or isinstance(v, str), "null or a distribution name"),
+        ], lambda name: getattr(self, name))
         unknown = [s for s in self.stages if s not in STAGE_NAMES]
         if unknown:
             raise ValueError(f"task {self.name}: unknown stages {unknown}; allowed: {list(STAGE_NAMES)}")
         if "distribution" in self.env:
             raise ValueError(f"task {self.name}: set stage distributions in task.stages, not task.env.distribution")
+        unknown = [key for key in self.env if key not in ENV_ARGUMENTS]
+        if unknown:
+            raise ValueError(f"task.env: unknown {unknown}; allowed: {list(ENV_ARGUMENTS)}")
         for name in [*self.stages.values(), *([self.ood] if self.ood else [])]:
             iv.distribution(name)  # raises with the allowed names
+        try:
+            TriFingerEnv(**self.env)  # the env's own argument checks, named as settings here (a few ms)
+        except InvalidValue as err:
+            raise InvalidValue(f"task.env.{err.name}", err.value, err.allowed) from None
+        except ValueError as err:
+            raise ValueError(f"task {self.name}: {err}") from None
 
     def make_env(self, stage: str) -> TriFingerEnv:
         return TriFingerEnv(**self.env, distribution=self.stages[stage])
+
+    def check_distributions(self, stages: tuple[str, ...]) -> None:
+        """Each of these stages' distributions, and the ood one, inside task.env's intervention space."""
+        env = TriFingerEnv(**self.env)
+        for name in dict.fromkeys([*(self.stages[s] for s in stages), *([self.ood] if self.ood else [])]):
+            try:
+                env.set_distribution(name)
+            except ValueError as err:
+                raise ValueError(f"task {self.name}: {name}: {err}") from None
 
 
 @dataclass(frozen=True)
@@ -55,11 +85,16 @@ class TrainConfig:
     quiet: bool = False
 
     def __post_init__(self) -> None:
-        if self.total_steps < 1:
-            raise ValueError(f"total_steps={self.total_steps!r} must be positive")
-        for name in ("checkpoint_every", "log_every", "torch_threads"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}={getattr(self, name)!r} must be a positive integer")
+        check("", [
+            ("seed", non_negative_int, "a non-negative integer"),
+            ("total_steps", is_int, "an integer number of env steps"),
+            ("total_steps", lambda v: v > 0, "positive"),
+            ("checkpoint_every", positive_int, "a positive integer"),
+            ("log_every", positive_int, "a positive integer"),
+            ("torch_threads", positive_int, "a positive integer"),
+            ("save_replay", is_bool, "true or false"),
+            ("quiet", is_bool, "true or false"),
+        ], lambda name: getattr(self, name))
         missing = [s for s in self.curriculum.stages if s not in self.task.stages]
         if missing:
             raise ValueError(

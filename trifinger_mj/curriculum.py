@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
+from trifinger_mj.checks import check, is_bool, is_int, is_number, list_of, optional
+
 STAGE_NAMES = ("preliminary", "intermediate", "advanced")
 
 
@@ -27,9 +29,18 @@ class CurriculumConfig:
     max_stage_steps: int | None = None  # adaptive: advance after this many env steps in a stage anyway
 
     def __post_init__(self) -> None:
+        check("curriculum.", [
+            ("name", lambda v: isinstance(v, str), "a string"),
+            ("stages", list_of(lambda s: isinstance(s, str)), f"a list of stage names from {list(STAGE_NAMES)}"),
+            ("switch_at", optional(list_of(is_int)), "null or a list of integer env steps"),
+            ("adaptive", is_bool, "true or false"),
+            ("threshold", is_number, "a number in (0, 1]"),
+            ("window", is_int, "a positive integer number of episodes"),
+            ("max_stage_steps", optional(is_int), "null or a positive integer number of env steps"),
+        ], lambda name: getattr(self, name))
         object.__setattr__(self, "stages", tuple(self.stages))
         if self.switch_at is not None:
-            object.__setattr__(self, "switch_at", tuple(int(s) for s in self.switch_at))
+            object.__setattr__(self, "switch_at", tuple(self.switch_at))
         if not self.stages:
             raise ValueError("curriculum.stages is empty: name at least one stage")
         unknown = [s for s in self.stages if s not in STAGE_NAMES]

@@ -10,10 +10,12 @@ import mujoco
 import numpy as np
 
 from trifinger_mj import interventions as iv
+from trifinger_mj.checks import check, is_bool, is_finite, list_of, optional, positive_int
 from trifinger_mj.sim import (
     DEFAULT_BLOCK_FRICTION,
     DEFAULT_FLOOR_FRICTION,
     FLOOR_HEIGHT,
+    PHYSICS_DT,
     REST_JOINT_POSITIONS,
     TriFingerSim,
 )
@@ -21,6 +23,22 @@ from trifinger_mj.task import AABB, SUCCESS_THRESHOLD, GraspReward, Observer, Pu
 
 CONTEXT_VARIABLES = ("block_mass", "block_friction", "floor_friction")
 MAX_RESAMPLES = 10  # CausalWorld retries an infeasible intervention 5 times; samplers here draw up to 10
+
+
+ACTION_SHAPE = (9,)  # one normalized joint target per joint: 3 fingers x (upper, middle, lower)
+
+
+def _as_action(action: Any) -> np.ndarray:
+    """`action` as a float array of shape (9,), or a ValueError naming the shape expected and the one given."""
+    try:
+        array = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"action {action!r:.200} is not an array of numbers; expected shape {ACTION_SHAPE}, "
+                         "one value per joint") from None
+    if array.shape != ACTION_SHAPE:
+        raise ValueError(f"action has shape {array.shape}; expected shape {ACTION_SHAPE}, one value per joint "
+                         "(3 fingers x upper, middle, lower), each in [-1, 1]")
+    return array
 
 
 class PhysicsError(RuntimeError):
@@ -64,18 +82,31 @@ class TriFingerEnv(gym.Env):
         height: int = 256,
         camera: str = "perspective",
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        if episode_seconds <= 0:
-            raise ValueError(f"episode_seconds must be positive, got {episode_seconds!r}")
+        arguments = locals()
+        step = skip_frame * PHYSICS_DT if positive_int(skip_frame) else PHYSICS_DT  # s per env step
+        check("", [  # task, reward, intervention_space and distribution are checked where they are read
+            ("skip_frame", positive_int, "a positive integer (physics steps of 4 ms per env step)"),
+            ("episode_seconds", is_finite, "a finite number of seconds"),
+            ("episode_seconds", lambda v: v > 0, "positive"),
+            ("episode_seconds", lambda v: round(v / step) >= 1,
+             f"at least one env step ({step:g} s at skip_frame={skip_frame!r})"),
+            ("max_target_step", optional(lambda v: is_finite(v) and v > 0),
+             "positive (rad per env step) and finite, or None"),
+            ("observe_context", list_of(lambda v: isinstance(v, str)), f"a list of names from {list(CONTEXT_VARIABLES)}"),
+            ("tie_goal_size", is_bool, "True or False"),
+            ("render_mode", lambda v: v in (None, "rgb_array"), "None or 'rgb_array'"),
+            ("width", positive_int, "a positive integer (pixels)"),
+            ("height", positive_int, "a positive integer (pixels)"),
+            ("camera", lambda v: isinstance(v, str), "a camera name"),
+        ], arguments.__getitem__, "{name} must be {allowed}, got {value!r}")
         unknown = [name for name in observe_context if name not in CONTEXT_VARIABLES]
         if unknown:
             raise ValueError(f"observe_context: unknown {unknown}; allowed: {list(CONTEXT_VARIABLES)}")
         self.task = make_task(task, reward)
         self.sim = TriFingerSim(skip_frame, max_target_step=max_target_step)
         self.space = iv.as_space(intervention_space, "space")
-        self.set_distribution(distribution)
         self.tie_goal_size = tie_goal_size
+        self.set_distribution(distribution)
         self.dt = self.sim.control_dt
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.dt}  # 25 at skip_frame 10
         self.episode_seconds = float(episode_seconds)
@@ -87,7 +118,7 @@ class TriFingerEnv(gym.Env):
             context.append((name, float(bounds.low[0]), float(bounds.high[0])))
         self._observer = Observer(self.episode_seconds, context)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self._observer.size,), np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (9,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, ACTION_SHAPE, np.float32)
 
         self.render_mode = render_mode
         self._render_size = (height, width)
@@ -116,6 +147,9 @@ class TriFingerEnv(gym.Env):
             if self.tie_goal_size:
                 drawn.pop("goal_size", None)  # the goal follows the drawn block
             values = {**self._defaults, **drawn, **requested}
+            if "goal_position" in requested or "goal_position" in drawn:
+                # The goal's height is known now: check its z against it (state still untouched).
+                values = iv.resting_goal(values, self.space, self.sim.goal_size[2], self.tie_goal_size)
             self.sim.reset()
             iv.apply(self.sim, values, self.tie_goal_size)
             self._goal_aabb = self._compute_goal_aabb()
@@ -135,12 +169,16 @@ class TriFingerEnv(gym.Env):
         return self._observer(self.sim, self.episode_seconds), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        # Exactly 9 values: numpy would broadcast a scalar or a one-element action to all joints. A type and
+        # a tuple comparison on the hot path; lists, tensors and wrong shapes go through _as_action.
+        if type(action) is not np.ndarray or action.shape != ACTION_SHAPE:
+            action = _as_action(action)
         # MuJoCo would zero the controls with only a warning. One dot product is the cheapest check (a
         # third of np.isfinite(...).all()'s cost per step); it also refuses values whose square overflows.
         try:
             finite = math.isfinite(np.dot(action, action))
-        except (ValueError, TypeError):  # not one vector: numpy's own message names no shapes
-            raise ValueError(f"action has shape {list(np.shape(action))}; expected [9]") from None
+        except (ValueError, TypeError):  # an array of shape (9,) that holds no numbers (dtype object)
+            raise ValueError(f"action {action.tolist()!r} is not numeric; actions are 9 finite numbers") from None
         if not finite:
             raise ValueError(f"action {np.asarray(action).tolist()} is not finite (or too large to square); "
                              "actions are 9 finite numbers, clipped to [-1, 1]")
@@ -161,6 +199,7 @@ class TriFingerEnv(gym.Env):
         As in CausalWorld, the reward's "previous" values are not reset. Returns the validated values.
         """
         checked = iv.validate(values, self.space, self.tie_goal_size)
+        checked = iv.resting_goal(checked, self.space, self.sim.goal_size[2], self.tie_goal_size)
         snapshot = self.sim.snapshot()
         iv.apply(self.sim, checked, self.tie_goal_size)
         goal_aabb = self._compute_goal_aabb()
@@ -174,6 +213,7 @@ class TriFingerEnv(gym.Env):
     def set_distribution(self, distribution: str | Mapping[str, Any] | None) -> None:
         """Draw the following resets from `distribution` (a curriculum stage); checked against the space."""
         dist = iv.as_space(distribution, "distribution") if distribution is not None else {}
+        dist = iv.resting_distribution(dist, self.space, self.tie_goal_size)
         iv.check_within(dist, self.space, "distribution")
         self.distribution = dist
 
@@ -185,7 +225,10 @@ class TriFingerEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.sim.model, *self._render_size)
+            height, width = self._render_size
+            offscreen = self.sim.model.vis.global_  # the scene's buffer is 640 x 480: grow it for larger frames
+            offscreen.offwidth, offscreen.offheight = max(offscreen.offwidth, width), max(offscreen.offheight, height)
+            self._renderer = mujoco.Renderer(self.sim.model, height, width)
         self._renderer.update_scene(self.sim.data, camera=self._camera)
         return self._renderer.render()
 

@@ -12,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 
+from trifinger_mj.checks import check, is_finite, non_negative_int, positive_int
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.sim import REST_JOINT_POSITIONS
 from trifinger_mj.task import goal_distance, relative_angle
@@ -27,37 +28,51 @@ class EvalConfig:
     initial_joint_noise: float = 0.0  # rad
 
     def __post_init__(self) -> None:
-        if self.every < 0:
-            raise ValueError(f"eval.every={self.every!r} must be >= 0 (0: evaluate only at the end)")
-        if self.episodes < 1:
-            raise ValueError(f"eval.episodes={self.episodes!r} must be at least 1")
-        if self.initial_joint_noise < 0:
-            raise ValueError(f"eval.initial_joint_noise={self.initial_joint_noise!r} must be >= 0")
+        check("eval.", [
+            ("every", non_negative_int, "a non-negative integer number of env steps (0: evaluate only at the end)"),
+            ("episodes", positive_int, "a positive integer"),
+            ("seed", non_negative_int, "a non-negative integer"),
+            ("initial_joint_noise", lambda v: is_finite(v) and v >= 0, "a finite number of rad, >= 0"),
+        ], lambda name: getattr(self, name))
+
+
+# Called after the reset (step 0) and after every step with (episode index, step): e.g. to render a video.
+StepHook = Callable[[int, int], None]
+
+
+def noisy_start(seed: int, initial_joint_noise: float) -> np.ndarray | None:
+    """Episode `seed`'s start pose: the rest pose perturbed by up to `initial_joint_noise` rad per joint
+    (uniform, drawn from the episode's seed), or None (the task's own start) without noise."""
+    if initial_joint_noise <= 0:
+        return None
+    return REST_JOINT_POSITIONS + np.random.default_rng(seed).uniform(-initial_joint_noise, initial_joint_noise, 9)
 
 
 def run_episodes(policy: Policy, env: TriFingerEnv, episodes: int, seed: int,
                  initial_joint_noise: float = 0.0,
-                 trace: list[dict[str, float]] | None = None) -> list[dict[str, float]]:
+                 trace: list[dict[str, float]] | None = None,
+                 on_step: StepHook | None = None) -> list[dict[str, float]]:
     """One row per episode: return, last-step and mean fractional success, success, last-step IoU.
 
-    With a `trace` list, one row per step is appended to it as well (`trace_row`).
+    With a `trace` list, one row per step is appended to it as well (`trace_row`); `on_step` is called after
+    the reset and after every step of every episode.
     """
     rows = []
     for k in range(episodes):
-        start = None
-        if initial_joint_noise > 0:
-            start = REST_JOINT_POSITIONS + np.random.default_rng(seed + k).uniform(
-                -initial_joint_noise, initial_joint_noise, 9)
-        rows.append({"episode": k, "seed": seed + k, **run_episode(policy, env, seed + k, start, trace, k)})
+        start = noisy_start(seed + k, initial_joint_noise)
+        rows.append({"episode": k, "seed": seed + k, **run_episode(policy, env, seed + k, start, trace, k, on_step)})
     return rows
 
 
 def run_episode(policy: Policy, env: TriFingerEnv, seed: int, start_pose: np.ndarray | None = None,
-                trace: list[dict[str, float]] | None = None, episode: int = 0) -> dict[str, float]:
+                trace: list[dict[str, float]] | None = None, episode: int = 0,
+                on_step: StepHook | None = None) -> dict[str, float]:
     """One episode from `env.reset(seed=seed)`, with the fingers at `start_pose` (9 joint positions) if given."""
     options = None if start_pose is None else {"interventions": {"joint_positions": start_pose}}
     obs, info = env.reset(seed=seed, options=options)
     total, fractional_sum, steps, done = 0.0, 0.0, 0, False
+    if on_step is not None:
+        on_step(episode, 0)
     while not done:
         obs, reward, terminated, truncated, info = env.step(policy(obs))
         total += reward
@@ -66,6 +81,8 @@ def run_episode(policy: Policy, env: TriFingerEnv, seed: int, start_pose: np.nda
         done = terminated or truncated
         if trace is not None:
             trace.append({"episode": episode, "step": steps, **trace_row(env, steps, reward, info)})
+        if on_step is not None:
+            on_step(episode, steps)
     return {
         "return": total,
         "fractional_success": info["fractional_success"],

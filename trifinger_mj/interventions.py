@@ -13,9 +13,13 @@ import numpy as np
 import yaml
 
 from trifinger_mj.paths import asset
-from trifinger_mj.sim import FLOOR_HEIGHT, NUM_JOINTS, TriFingerSim
+from trifinger_mj.sim import DEFAULT_BLOCK_SIZE, FLOOR_HEIGHT, NUM_JOINTS, TriFingerSim
 
 # Name -> dimension. Positions are cylindrical (r, theta); goal_position adds the centre height z.
+# A goal resting on the table is spelled the same in every space: z = NaN (None in YAML), z left out
+# ([r, theta]), or z equal to half the goal's height; all three mean "resting", and the goal stays on the
+# table when its size changes. A space whose z bound is NaN (A, B) keeps the goal resting; one with a z
+# range (paper) also admits other heights.
 VARIABLES: dict[str, int] = {
     "joint_positions": NUM_JOINTS,
     "block_size": 3,
@@ -28,6 +32,14 @@ VARIABLES: dict[str, int] = {
     "goal_yaw": 1,
     "goal_size": 3,
 }
+
+# What the position variables' numbers are, for error messages.
+COORDINATES = {
+    "block_position": "cylindrical r, theta about the arena centre, in m and rad",
+    "goal_position": "cylindrical r, theta, z about the arena centre, in m and rad; z is the goal centre's "
+                     "height above the table, NaN or left out for resting on it",
+}
+RESTING_TOLERANCE = 1e-6  # m: an explicit goal z this close to half the goal's height means "resting"
 
 # Validity, as CausalWorld checks it after an intervention.
 MAX_BLOCK_PENETRATION = 0.03  # m
@@ -50,11 +62,12 @@ class Range:
     isotropic: bool = False  # sample one value for all dimensions
 
     def contains(self, value: np.ndarray, tolerance: float = 1e-9) -> bool:
-        known = ~np.isnan(self.low)
+        """Whether `value` lies in the range; a NaN in the bound or the value ("resting", goal_position's z)
+        is not compared here: resting_goal checks it against the goal's height."""
+        known = ~np.isnan(self.low) & ~np.isnan(value)
         return bool(
             np.all(value[known] >= self.low[known] - tolerance)
             and np.all(value[known] <= self.high[known] + tolerance)
-            and np.all(np.isnan(value[~known]))  # a NaN bound admits only NaN: "resting on the floor"
         )
 
     def covers(self, other: Range) -> bool:
@@ -67,6 +80,9 @@ class Range:
         )
 
     def describe(self) -> str:
+        resting = np.isnan(self.low)
+        if resting.any():  # goal_position's z
+            return Range(self.low[~resting], self.high[~resting]).describe() + " with z resting on the table"
         if np.array_equal(self.low, self.high, equal_nan=True):
             return f"fixed at {_fmt(self.low)}"
         if np.all(self.low == self.low[0]) and np.all(self.high == self.high[0]):
@@ -81,6 +97,11 @@ Space = dict[str, Range]
 def _fmt(array: np.ndarray) -> str:
     values = [f"{v:.4g}" for v in np.asarray(array, dtype=float).reshape(-1)]
     return values[0] if len(values) == 1 else "[" + ", ".join(values) + "]"
+
+
+def _label(name: str) -> str:
+    """A variable's name for messages, with its coordinates where it is a position."""
+    return f"{name} ({COORDINATES[name]})" if name in COORDINATES else name
 
 
 def _broadcast(name: str, value: Any) -> np.ndarray:
@@ -192,6 +213,8 @@ def validate(values: Mapping[str, Any], allowed: Space, tie_goal_size: bool = Tr
     """Check names, shapes and ranges; return the values as float arrays. Raises ValueError naming the problem.
 
     With `tie_goal_size` the goal's size follows the block's and cannot be set on its own.
+    goal_position may be given as (r, theta): z comes back NaN, resting on the table. Its z is checked against
+    the goal's height by resting_goal, once that height is known.
     """
     checked = {}
     for name, raw in values.items():
@@ -200,19 +223,23 @@ def validate(values: Mapping[str, Any], allowed: Space, tie_goal_size: bool = Tr
         if name not in allowed:
             raise ValueError(f"{name} cannot be intervened on in this space; allowed: {sorted(allowed)}")
         try:
-            value = np.array(raw, dtype=float).reshape(-1)
+            value = np.array([np.nan if v is None else v for v in np.atleast_1d(np.asarray(raw, dtype=object))
+                              .reshape(-1)], dtype=float)
         except (TypeError, ValueError):
-            raise ValueError(f"{name}: value {raw!r} is not numeric") from None
+            raise ValueError(f"{_label(name)}: value {raw!r} is not numeric") from None
+        if name == "goal_position" and value.size == 2:
+            value = np.append(value, np.nan)  # z left out: resting on the table
         if value.size != VARIABLES[name]:
-            raise ValueError(f"{name}: expected {VARIABLES[name]} values, got {value.size} ({raw!r})")
-        nan_allowed = np.isnan(allowed[name].low)
+            also = " (or 2: r, theta, resting on the table)" if name == "goal_position" else ""
+            raise ValueError(f"{_label(name)}: expected {VARIABLES[name]} values{also}, got {value.size} ({raw!r})")
+        nan_allowed = np.zeros(value.size, bool)
+        if name == "goal_position":
+            nan_allowed[2] = True  # z: resting on the table
         if np.any(np.isnan(value) & ~nan_allowed) or np.any(np.isinf(value)):
-            raise ValueError(f"{name}: value {_fmt(value)} is not finite")
-        if np.any(nan_allowed & ~np.isnan(value)):
-            raise ValueError(f"{name}: value {_fmt(value)} sets a height this space keeps resting on the floor "
-                             "(half the goal's height); give NaN there, or use a space with a height range")
+            raise ValueError(f"{_label(name)}: value {_fmt(value)} is not finite")
         if not allowed[name].contains(value):
-            raise ValueError(f"{name}: value {_fmt(value)} is outside the allowed range {allowed[name].describe()}")
+            raise ValueError(f"{_label(name)}: value {_fmt(value)} is outside the allowed range "
+                             f"{allowed[name].describe()}")
         checked[name] = value
     if tie_goal_size and "goal_size" in checked and not np.array_equal(checked["goal_size"], checked.get("block_size")):
         raise ValueError(
@@ -222,13 +249,63 @@ def validate(values: Mapping[str, Any], allowed: Space, tie_goal_size: bool = Tr
     return checked
 
 
+def resting_goal(values: Mapping[str, np.ndarray], allowed: Space, goal_height: float,
+                 tie_goal_size: bool = True) -> dict[str, np.ndarray]:
+    """Check goal_position's z against the goal's height once `values` are applied; return the values with a
+    resting goal's z as NaN. Raises ValueError naming the problem.
+
+    The height is that of `values`' goal_size, else of their block_size if the goal is tied to it, else
+    `goal_height` (the goal's current height). In every space a NaN z and a z equal to half that height both
+    mean "resting on the table". A space that keeps the goal resting (NaN z bound) refuses any other z; in a
+    space with a z range, a resting goal's centre height must lie in that range.
+    """
+    if "goal_position" not in values or "goal_position" not in allowed:
+        return dict(values)
+    position = np.asarray(values["goal_position"], dtype=float)
+    size = values.get("goal_size", values.get("block_size") if tie_goal_size else None)
+    height = float(goal_height if size is None else np.asarray(size, dtype=float).reshape(-1)[2])
+    rest, z = height / 2, position[2]
+    bound = allowed["goal_position"]
+    label = _label("goal_position")
+    if not np.isnan(z) and abs(z - rest) > RESTING_TOLERANCE:
+        if np.isnan(bound.low[2]):
+            raise ValueError(
+                f"{label}: z = {z:.4g} m does not rest the goal on the table, and this space keeps it resting "
+                f"there: give z = {rest:.4g} m (half the goal's {height:.4g} m height), NaN, or leave z out; or "
+                "use a space with a height range (e.g. 'paper')")
+        return dict(values)  # a height of its own, checked against the range by validate
+    if not np.isnan(bound.low[2]) and not bound.low[2] - 1e-9 <= rest <= bound.high[2] + 1e-9:
+        raise ValueError(f"{label}: resting on the table puts the goal's centre at z = {rest:.4g} m (half its "
+                         f"height), outside the allowed range {_fmt(bound.low[2:])} to {_fmt(bound.high[2:])} m")
+    return {**values, "goal_position": np.array([position[0], position[1], np.nan])}
+
+
+def resting_distribution(dist: Space, allowed: Space, tie_goal_size: bool = True) -> Space:
+    """`dist` with a fixed goal z that equals half the goal's fixed height written as resting (NaN), so that a
+    space that keeps the goal resting accepts it; anything else comes back as it is."""
+    goal, bound = dist.get("goal_position"), allowed.get("goal_position")
+    if goal is None or bound is None or not np.isnan(bound.low[2]) or np.isnan(goal.low[2]) \
+            or goal.low[2] != goal.high[2]:
+        return dist
+    size = dist.get("goal_size") if not tie_goal_size else dist.get("block_size")
+    if size is not None and size.low[2] != size.high[2]:
+        return dist  # a height that varies: no fixed z rests every draw on the table
+    height = DEFAULT_BLOCK_SIZE[2] if size is None else size.low[2]
+    if abs(goal.low[2] - height / 2) > RESTING_TOLERANCE:
+        return dist
+    low, high = goal.low.copy(), goal.high.copy()
+    low[2] = high[2] = np.nan
+    return {**dist, "goal_position": Range(low, high, goal.isotropic)}
+
+
 def check_within(dist: Space, allowed: Space, label: str) -> None:
     """Fail early when a distribution reaches outside the space the env validates against."""
     for name, r in dist.items():
         if name not in allowed:
             raise ValueError(f"{label}: {name} cannot be intervened on in this space; allowed: {sorted(allowed)}")
         if not allowed[name].covers(r):
-            raise ValueError(f"{label}: {name} range {r.describe()} is outside the allowed range {allowed[name].describe()}")
+            raise ValueError(f"{label}: {_label(name)} range {r.describe()} is outside the allowed range "
+                             f"{allowed[name].describe()}")
 
 
 def yaw_of(quat_wxyz: np.ndarray) -> float:
@@ -292,5 +369,9 @@ def infeasibility(sim: TriFingerSim, goal_aabb: tuple[list[float], list[float]])
     inside = np.prod(np.clip(np.minimum(high, ARENA_HIGH) - np.maximum(low, ARENA_LOW), 0.0, None))
     fraction = inside / np.prod(high - low)
     if fraction < MIN_GOAL_FRACTION_IN_ARENA:
-        return f"only {fraction:.0%} of the goal lies inside the arena (at least {MIN_GOAL_FRACTION_IN_ARENA:.0%})"
+        centre = (low + high) / 2
+        return (f"only {fraction:.0%} of the goal lies inside the arena (at least {MIN_GOAL_FRACTION_IN_ARENA:.0%}): "
+                f"its box is centred at x, y, z = {_fmt(centre)} m (Cartesian, arena frame, z above the table), "
+                f"the arena box spans x, y in [{ARENA_LOW[0]:g}, {ARENA_HIGH[0]:g}] m, z in "
+                f"[{ARENA_LOW[2]:g}, {ARENA_HIGH[2]:g}] m")
     return None

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from trifinger_mj.agent import POLICY_ONLY, SAC, WHOLE_MODEL, load
+from trifinger_mj.agent.checkpoint import read_extra
+from trifinger_mj.checks import check, is_bool
 
 MODES = {"none": (), "whole": WHOLE_MODEL, "policy": POLICY_ONLY}
 CHECKPOINT_NAMES = ("final.pt", "latest.pt")
@@ -26,6 +28,13 @@ class TransferConfig:
     warmup_with_policy: bool = True  # collect the first learning_starts steps with the loaded policy
 
     def __post_init__(self) -> None:
+        # Types only: whether the source exists and holds a checkpoint is checked before a run trains
+        # (resolve_source), not here, so that a finished run's config still loads once its source is gone.
+        check("transfer.", [
+            ("mode", lambda v: isinstance(v, str), f"one of {list(MODES)}"),
+            ("source", lambda v: v is None or isinstance(v, str), "null or a path (a run directory or checkpoint file)"),
+            ("warmup_with_policy", is_bool, "true or false"),
+        ], lambda name: getattr(self, name))
         if self.mode not in MODES:
             raise ValueError(f"transfer.mode={self.mode!r} is unknown; allowed: {list(MODES)}")
         if self.mode != "none" and not self.source:
@@ -34,21 +43,26 @@ class TransferConfig:
             raise ValueError(f"transfer.source={self.source!r} is set but transfer.mode is 'none'; pick whole or policy")
 
 
-def resolve_source(source: str | Path) -> Path:
-    """The checkpoint file a source names; raises ValueError saying what was looked for."""
+def resolve_source(source: str | Path, name: str = "transfer.source") -> Path:
+    """The checkpoint file a source names, read once to be sure it is one; raises ValueError saying what was
+    looked for (``name`` is what the message calls the source)."""
     path = Path(source).expanduser()
-    if path.is_file():
-        return path
     if path.is_dir():
-        for name in CHECKPOINT_NAMES:
-            candidate = path / "checkpoints" / name
-            if candidate.is_file():
-                return candidate
-        raise ValueError(
-            f"transfer.source={str(source)!r} is a directory without checkpoints/{' or checkpoints/'.join(CHECKPOINT_NAMES)}; "
-            "point it at a finished run or a checkpoint file"
-        )
-    raise ValueError(f"transfer.source={str(source)!r} does not exist")
+        found = [path / "checkpoints" / n for n in CHECKPOINT_NAMES if (path / "checkpoints" / n).is_file()]
+        if not found:
+            raise ValueError(
+                f"{name}={str(source)!r} is a directory without checkpoints/{' or checkpoints/'.join(CHECKPOINT_NAMES)}; "
+                "point it at a finished run or a checkpoint file"
+            )
+        path = found[0]
+    elif not path.is_file():
+        raise ValueError(f"{name}={str(source)!r} does not exist")
+    try:
+        read_extra(path)
+    except (OSError, ValueError) as err:
+        reason = str(err).splitlines()[0].split(". ")[0]  # torch's unpickling errors run to a page
+        raise ValueError(f"{name}={str(source)!r} is not a checkpoint ({reason})") from None
+    return path
 
 
 def apply_transfer(agent: SAC, config: TransferConfig) -> dict:
