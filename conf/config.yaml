@@ -1,27 +1,35 @@
 # python -m trifinger_mj.train [task=...] [curriculum=...] [transfer=...] [agent=...] [+experiment=...]
 defaults:
-  - task: fixed
+  - eval: default             # before task: each task sets its eval.initial_joint_noise (conf/task/)
+  - task: fixed_quick         # the fixed push, set up to learn in minutes (conf/task/fixed_quick.yaml)
   - curriculum: none
   - transfer: none
   - agent: cpu_fast
-  - eval: default
+  - override hydra/help: train   # python -m trifinger_mj.train --help (conf/hydra/help/train.yaml)
+  - override hydra/job_logging: none   # the run writes its console lines to train.log itself
   - _self_
 
 seed: 0
-total_steps: 20000          # env steps on the target task (pre-training runs are separate runs)
-checkpoint_every: 10000     # env steps; a killed run loses at most this much
+total_steps: 200000         # env steps on the target task (pre-training runs are separate runs)
+checkpoint_every: 20000     # env steps; a killed run loses at most this much
 log_every: 1000             # env steps between console lines and TensorBoard losses
 save_replay: false          # also checkpoint the replay buffer (large: see docs/agent.md)
 torch_threads: 1            # per job; one is best on 2 cores with an env stepping beside it
 quiet: false
+population: 1               # K > 1: seeds seed..seed+K-1 in one process, one batched update, one folder each
 out_dir: runs               # relative paths are relative to where the command runs
 
 hydra:
+  callbacks:
+    # Checks the config (and a transfer source) before Hydra makes a run folder: trifinger_mj/preflight.py.
+    check_config:
+      _target_: trifinger_mj.preflight.CheckBeforeRun
   run:
     # No timestamp: rerunning the same command finds the same directory and resumes.
     dir: ${out_dir}/${dirname:${hydra:job.override_dirname},${transfer.source}}/seed=${seed}
   sweep:
-    dir: ${out_dir}/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    # The same folders as single runs: rerunning a sweep resumes its runs.
+    dir: ${out_dir}
     subdir: ${dirname:${hydra:job.override_dirname},${transfer.source}}/seed=${seed}
   job:
     chdir: false
@@ -29,5 +37,6 @@ hydra:
       override_dirname:
         # Seeds get their own level; paths and run-time settings stay out of condition names (a transfer
         # source is named by a short tag instead: run_dirname in trifinger_mj/train.py).
+        # total_steps too: a larger one extends the run in its folder.
         exclude_keys: [seed, transfer.source, out_dir, torch_threads, quiet, log_every, checkpoint_every,
-                       agent.device, hydra.launcher.n_jobs]
+                       agent.device, hydra.launcher.n_jobs, total_steps, population]

@@ -1,7 +1,8 @@
-"""What a training run writes as it goes: TensorBoard scalars, per-episode and evaluation CSVs, console progress.
+"""What a training run writes as it goes: TensorBoard scalars and texts, per-episode and evaluation CSVs,
+console progress, and the console's lines in `train.log` (a sweep job's only record).
 
 On resume every log is cut back to the checkpoint's env step, so the curves continue without a gap and
-without duplicated steps.
+without duplicated steps; `train.log` keeps every attempt's lines.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 from typing import Iterable, Mapping
 
 from torch.utils.tensorboard import SummaryWriter
+from torch.utils.tensorboard.summary import hparams
 
 EPISODE_FIELDS = ("env_step", "episode", "stage", "return", "length", "fractional_success",
                   "mean_fractional_success", "success", "wall_time")
@@ -50,8 +52,10 @@ class RunLog:
         self.tensorboard = SummaryWriter(str(run_dir / "tb"), purge_step=resume_step + 1 if resume_step else None)
         self.episodes = CsvLog(run_dir / "episodes.csv", EPISODE_FIELDS, keep_until=resume_step)
         self.evaluations = CsvLog(run_dir / "evaluations.csv", EVAL_FIELDS, keep_until=resume_step)
+        self._text_log = open(run_dir / "train.log", "a" if resume_step else "w")
         self.total_steps = total_steps
         self.quiet = quiet
+        self.console_prefix = ""  # e.g. a population member's seed, where several runs share a console
         self._start_time = time.monotonic()
         self._start_step = resume_step
         self._last_time, self._last_step = self._start_time, resume_step
@@ -60,9 +64,25 @@ class RunLog:
         for tag, value in values.items():
             self.tensorboard.add_scalar(tag, value, step)
 
+    def text(self, tag: str, text: str, step: int = 0) -> None:
+        self.tensorboard.add_text(tag, text, step)
+
+    def stage(self, step: int, name: str) -> None:
+        """The curriculum stage by name (TensorBoard's text tab), from `step` on."""
+        self.text("curriculum/stage_name", f"{name} from env step {step:,}", step)
+
+    def final(self, step: int, settings: dict[str, float | int | str], metrics: dict[str, float]) -> None:
+        """The run's settings and final metrics in TensorBoard's hparams tab (in this run's own event file)."""
+        writer = self.tensorboard._get_file_writer()
+        for summary in hparams(settings, metrics):
+            writer.add_summary(summary)
+        self.scalars(step, metrics)
+
     def message(self, text: str) -> None:
+        self._text_log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {text}\n")
+        self._text_log.flush()
         if not self.quiet:
-            print(text, file=sys.stderr, flush=True)
+            print(f"{self.console_prefix}{text}", file=sys.stderr, flush=True)
 
     def progress(self, step: int, stage: str, recent_return: float, recent_success: float) -> float:
         """Print one progress line; returns the env steps/s since the previous line."""
@@ -81,6 +101,7 @@ class RunLog:
         self.tensorboard.close()
         self.episodes.close()
         self.evaluations.close()
+        self._text_log.close()
 
 
 def _duration(seconds: float) -> str:

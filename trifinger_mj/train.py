@@ -1,11 +1,14 @@
 """python -m trifinger_mj.train [task=size] [curriculum=two_stage] [transfer=whole transfer.source=DIR] ...
 
 The Hydra entry point: composes conf/, turns it into plain typed configs once, and hands them to
-trifinger_mj.training.train. Nothing below this file sees Hydra or OmegaConf.
+trifinger_mj.training.train. Nothing below this file (and trifinger_mj/preflight.py, which checks the config
+before Hydra makes a run folder: exit status 2 on a bad value) sees Hydra or OmegaConf. `--help` shows
+conf/hydra/help/train.yaml.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import re
 import sys
@@ -16,8 +19,10 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from trifinger_mj.paths import data_dir
-from trifinger_mj.config import config_from_dict
-from trifinger_mj.training import TrainingError, train
+from trifinger_mj.config import TrainConfig
+from trifinger_mj.preflight import checked_config, config_error, remove_new_job_dir
+from trifinger_mj.run_lock import RunFolderBusy
+from trifinger_mj.training import RunSettingsError, TrainingError, train, train_population
 
 
 MAX_DIRNAME = 200
@@ -51,17 +56,50 @@ OmegaConf.register_new_resolver("dirname", run_dirname, replace=True)
 @hydra.main(version_base="1.3", config_path=str(data_dir("conf")), config_name="config")
 def main(cfg: DictConfig) -> None:
     record = OmegaConf.to_container(cfg, resolve=True)
-    try:
-        config = config_from_dict(record)
-    except (TypeError, ValueError) as err:  # a bad config fails here, before anything is written
-        print(f"config error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
-        train(config, run_dir, record)
+        # Checked before Hydra made run_dir already (preflight.CheckBeforeRun); again here, where the job runs.
+        config = checked_config(record)
+    except (TypeError, ValueError) as err:
+        remove_new_job_dir(run_dir, record.get("out_dir"))
+        config_error(err)
+    population = record.get("population", 1)  # checked with the config
+    try:
+        if population == 1:
+            train(config, run_dir, record)
+            print_next_steps(config, [run_dir])
+            return
+        # Members are the runs seed=S..S+K-1 beside this one, each in the folder a single run would use.
+        seeds = [config.seed + k for k in range(population)]
+        dirs = [run_dir.parent / f"seed={seed}" for seed in seeds]
+        summaries = train_population([dataclasses.replace(config, seed=seed) for seed in seeds], dirs,
+                                     [{**record, "seed": seed} for seed in seeds])
     except TrainingError as err:
         print(f"training stopped: {err}\nthe last good checkpoint is in {run_dir / 'checkpoints'}", file=sys.stderr)
         raise SystemExit(1) from None
+    except RunFolderBusy as err:
+        print(f"cannot train: {err}", file=sys.stderr)
+        raise SystemExit(1) from None
+    except RunSettingsError as err:  # nothing was changed in the folder
+        config_error(err)
+    failed = [str(d) for d, summary in zip(dirs, summaries) if summary is None]
+    if failed:
+        print(f"training stopped for {len(failed)} of {population} population members (their train.log says why; "
+              f"their last good checkpoints are kept): {', '.join(failed)}", file=sys.stderr)
+        raise SystemExit(1)
+    print_next_steps(config, dirs)
+
+
+def print_next_steps(config: TrainConfig, run_dirs: list[Path]) -> None:
+    """What a newcomer can run next, after the summary line the run printed."""
+    if config.quiet:
+        return
+    out = run_dirs[0].parents[1]
+    print(f"next: tensorboard --logdir {out}   # the curves\n"
+          f"      python -m trifinger_mj.evaluate {run_dirs[0]} --episodes 100   # held-out episodes, in and out of "
+          f"distribution\n"
+          f"      python -m trifinger_mj.train +experiment=quickstart   # the full hour; docs/training.md for the "
+          f"paper's tasks", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -1,32 +1,48 @@
 """The training loop: SAC on a TriFinger task, with a curriculum, transfer, logging, evaluation and resume.
 
-`train(config, run_dir)` is all there is. It resumes by itself from `run_dir/checkpoints/latest.pt` (so a
-SLURM requeue that reruns the same command continues), writes a checkpoint every `checkpoint_every` env
-steps and on SIGTERM or SIGINT, keeps the best-evaluated agent in `checkpoints/best.pt`, and stops with a
-clear message on a non-finite loss or a physics blow-up, keeping the last good checkpoint. Checkpoints are
-written between episodes, so a resumed run starts a fresh episode with the environment's random stream
-where it was.
+`train(config, run_dir)` trains one agent; `train_population(configs, run_dirs)` trains K of them in one
+process with one batched update (agent/population.py). Both read top to bottom the same way: start or
+resume, then per env step collect and update, and at the end of each episode log, move the curriculum,
+evaluate and checkpoint. A `Run` owns one seed's folder and everything in it; the loops only decide who
+acts and who learns.
+
+A run resumes by itself from `run_dir/checkpoints/latest.pt` (so a SLURM requeue that reruns the same
+command continues), and a finished run given a larger `total_steps` goes on from where it ended. It
+writes a checkpoint every `checkpoint_every` env steps and on SIGTERM or SIGINT, keeps the best-evaluated
+agent in `checkpoints/best.pt`, and stops with a clear message on a non-finite loss or a physics blow-up,
+keeping the last good checkpoint. Checkpoints are written between episodes, so a resumed run starts a fresh
+episode with the environment's random stream where it was. One process at a time trains in a folder.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import functools
 import json
 import math
+import shutil
 import signal
 import time
 from collections import deque
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import torch
+import yaml
 
 from trifinger_mj.agent import RESUME, SAC, ReplayBuffer, load, save
 from trifinger_mj.agent.checkpoint import read_extra
+from trifinger_mj.agent.population import Population
+from trifinger_mj.agent.replay import Batch
 from trifinger_mj.config import TrainConfig, changed_settings, config_to_dict
 from trifinger_mj.curriculum import Curriculum
 from trifinger_mj.env import PhysicsError
 from trifinger_mj.evaluation import run_episodes, summarize
+from trifinger_mj.run_lock import RunLock
 from trifinger_mj.run_log import RunLog
 from trifinger_mj.transfer import apply_transfer
 
@@ -38,212 +54,473 @@ class TrainingError(RuntimeError):
     """Training cannot go on (non-finite loss, physics blow-up); the last good checkpoint is kept."""
 
 
-def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Train (or resume, or report a finished run) in `run_dir`; returns the run's summary.
+class RunSettingsError(ValueError):
+    """The run folder holds a run with other settings than those asked for; nothing was changed."""
 
-    The typed config is stored with the checkpoints (config_to_dict), and `record` beside it (e.g. the
-    composed Hydra config, as plain containers).
+
+@dataclass
+class Progress:
+    """Where a run stands; stored in every checkpoint (as "loop")."""
+
+    env_steps: int = 0
+    episodes: int = 0
+    update_credit: float = 0.0
+    warmup_until: int = 0  # no updates before this env step
+    last_eval: int = 0
+    last_checkpoint: int = 0
+    wall_time: float = 0.0
+    best_eval: float = -1.0
+    best_eval_step: int = 0
+
+
+class Run:
+    """One seed's training in one folder: its env, replay buffer, curriculum, logs and checkpoints.
+
+    `agent` is the one-agent SAC that acts, is evaluated and is checkpointed. In a population the
+    batched learner holds the live weights; `sync_agent` then copies this member's into `agent` first.
     """
-    run_dir = Path(run_dir)
-    checkpoints = run_dir / "checkpoints"
-    latest, final, best = checkpoints / "latest.pt", checkpoints / "final.pt", checkpoints / "best.pt"
-    summary_path = run_dir / "summary.json"
-    if final.exists() and summary_path.exists():
-        changed = changed_settings(read_extra(final)["config"], config_to_dict(config))
+
+    def __init__(self, config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | None = None) -> None:
+        self.config, self.run_dir, self.record = config, Path(run_dir), dict(record or {})
+        self.checkpoints = self.run_dir / "checkpoints"
+        self.latest, self.final, self.best = (self.checkpoints / name for name in ("latest.pt", "final.pt", "best.pt"))
+        self.summary_path = self.run_dir / "summary.json"
+        self.sync_agent: Callable[[], None] = lambda: None
+        self.stopped: str | None = None  # why a population member stopped early
+
+    # --- start or resume -----------------------------------------------------------------------------
+
+    def finished_summary(self) -> dict[str, Any] | None:
+        """The summary of a run finished at `total_steps` or beyond, or None if there is training to do.
+
+        A finished run asked for more steps is extended: its summary goes, and it resumes from its end.
+        """
+        if not (self.final.exists() and self.summary_path.exists()):
+            return None
+        changed = changed_settings(read_extra(self.final)["config"], config_to_dict(self.config))
         if changed:  # e.g. fine-tuning from another source into the same folder: not the run asked for
-            raise ValueError(f"{run_dir} holds a finished run with other settings ({', '.join(changed)}); "
+            raise RunSettingsError(f"{self.run_dir} holds a finished run with other settings ({', '.join(changed)}); "
                              "train into another out_dir")
-        summary = json.loads(summary_path.read_text())
-        if not config.quiet:
-            print(f"{run_dir} already finished at {summary['env_steps']:,} env steps; nothing to do")
-        return summary
-    run_dir.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(config.torch_threads)
-    torch.manual_seed(config.seed)
+        summary = json.loads(self.summary_path.read_text())
+        if summary["env_steps"] >= self.config.total_steps:
+            if not self.config.quiet:
+                asked = "" if summary["env_steps"] == self.config.total_steps else \
+                    f" (asked for {self.config.total_steps:,})"
+                print(f"{self.run_dir} already finished at {summary['env_steps']:,} env steps{asked}; nothing to do")
+            return summary
+        self.summary_path.unlink()  # extended: unfinished until it reaches the new total_steps
+        self.final.unlink()
+        return None
 
-    curriculum = Curriculum(config.curriculum, config.total_steps)
-    env = config.task.make_env(curriculum.stage_name)
-    target_stage = config.curriculum.stages[-1]
-    eval_env = config.task.make_env(target_stage)
-    agent = SAC.for_spaces(env.observation_space, env.action_space, config.agent)
-    cfg = config.agent
-    buffer = ReplayBuffer(min(cfg.buffer_size, config.total_steps), agent.obs_dim, agent.act_dim, agent.device,
-                          cfg.timeout_as_terminal, seed=config.seed)
-    warmup_rng = np.random.default_rng(config.seed)
-    loop = {"env_steps": 0, "episodes": 0, "update_credit": 0.0, "warmup_until": cfg.learning_starts,
-            "last_eval": 0, "last_checkpoint": 0, "wall_time": 0.0,
-            "best_eval": -1.0, "best_eval_step": 0}
-    env.reset(seed=config.seed)
+    def start(self) -> None:
+        """Build env, agent and buffer, then resume from `latest.pt` or start fresh (with transfer)."""
+        config, cfg = self.config, self.config.agent
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(config.seed)
+        self.curriculum = Curriculum(config.curriculum, config.total_steps)
+        self.env = config.task.make_env(self.curriculum.stage_name)
+        self.target_stage = config.curriculum.stages[-1]
+        self.eval_env = config.task.make_env(self.target_stage)
+        self.agent = SAC.for_spaces(self.env.observation_space, self.env.action_space, cfg)
+        self.buffer = ReplayBuffer(min(cfg.buffer_size, config.total_steps), self.agent.obs_dim, self.agent.act_dim,
+                                   self.agent.device, cfg.timeout_as_terminal, seed=config.seed)
+        self.progress = Progress(warmup_until=cfg.learning_starts)
+        self.env.reset(seed=config.seed)
+        self.env.action_space.seed(config.seed)  # the warm-up actions' stream
 
-    replay_note = None
-    if latest.exists():
+        notes = []
+        if self.latest.exists():
+            notes = self._resume()
+            resumed_from = self.progress.env_steps
+        else:
+            self.transfer_info = apply_transfer(self.agent, config.transfer)
+            resumed_from = 0
+            # A fresh start: whatever an attempt killed before its first checkpoint logged is void.
+            shutil.rmtree(self.run_dir / "tb", ignore_errors=True)
+        # Uniform warm-up actions only for a fresh agent: a transferred or resumed policy collects its own.
+        self.policy_warmup = (self.transfer_info["mode"] != "none" and config.transfer.warmup_with_policy) \
+            or resumed_from > 0
+
+        self.log = RunLog(self.run_dir, config.total_steps, resume_step=resumed_from, quiet=config.quiet)
+        (self.run_dir / "config.yaml").write_text(yaml.safe_dump(self.record or config_to_dict(config), sort_keys=False))
+        if resumed_from:
+            self.log.message(f"resuming {self.run_dir} at env step {resumed_from:,} (stage {self.curriculum.stage_name})")
+        else:
+            self.log.text("config", "```\n" + yaml.safe_dump(self.record or config_to_dict(config), sort_keys=False) + "```")
+            self.log.stage(0, self.curriculum.stage_name)
+            if self.transfer_info["mode"] != "none":
+                self.log.message(f"{self.transfer_info['mode']} transfer from {self.transfer_info['checkpoint']}")
+        for note in notes:
+            self.log.message(note)
+        self.recent: deque[tuple[float, bool]] = deque(maxlen=RECENT_EPISODES)
+        self.last_eval: dict[str, float] = {}
+        self.episode_return, self.fractional_sum, self.episode_length = 0.0, 0.0, 0
+        self.obs, _ = self.env.reset()
+        self.started = time.monotonic() - self.progress.wall_time
+        self._updates_at_log, self._time_at_log = self.agent.num_updates, time.monotonic()
+
+    def _resume(self) -> list[str]:
+        config, cfg = self.config, self.config.agent
         # Settings first: a changed network size would otherwise surface as a checkpoint shape error.
-        changed = changed_settings(read_extra(latest)["config"], config_to_dict(config))
+        changed = changed_settings(read_extra(self.latest)["config"], config_to_dict(config))
         if changed:
-            raise ValueError(f"{run_dir} holds a run with other settings ({', '.join(changed)}); "
+            raise RunSettingsError(f"{self.run_dir} holds a run with other settings ({', '.join(changed)}); "
                              "resume it with its own settings or train into another out_dir")
-        extra = load(latest, agent, RESUME).extra
-        loop.update(extra["loop"])
-        curriculum.load_state_dict(extra["curriculum"])
-        transfer_info = extra["transfer"]
-        warmup_rng.bit_generator.state = extra["rng"]["warmup"]
-        env.set_distribution(config.task.stages[curriculum.stage_name])
-        env.np_random.bit_generator.state = extra["rng"]["env"]
-        replay_path = checkpoints / "replay.pt"
+        extra = load(self.latest, self.agent, RESUME).extra
+        self.progress = Progress(**extra["loop"])
+        self.curriculum.load_state_dict(extra["curriculum"])
+        self.transfer_info = extra["transfer"]
+        self.env.action_space.np_random.bit_generator.state = extra["rng"]["warmup"]
+        self.env.set_distribution(config.task.stages[self.curriculum.stage_name])
+        self.env.np_random.bit_generator.state = extra["rng"]["env"]
+        replay_path = self.checkpoints / "replay.pt"
         if config.save_replay and replay_path.exists():
             replay = torch.load(replay_path, weights_only=True)
-            buffer.load_state_dict(replay)  # another capacity (total_steps changed) keeps the newest
-            if replay["capacity"] != buffer.capacity:
-                replay_note = (f"replay buffer of capacity {replay['capacity']:,} loaded into {buffer.capacity:,} "
-                               f"slots ({len(buffer):,} transitions kept)")
-        else:  # refill before updating again, with the current policy
-            loop["warmup_until"] = loop["env_steps"] + cfg.learning_starts
-            replay_note = (f"no saved replay buffer (save_replay={config.save_replay}): "
-                           f"{cfg.learning_starts:,} env steps of collection before updates resume")
-        resumed_from = loop["env_steps"]
-    else:
-        transfer_info = apply_transfer(agent, config.transfer)
-        resumed_from = 0
-    # Uniform warm-up actions only for a fresh agent: a transferred or resumed policy collects its own.
-    policy_warmup = (transfer_info["mode"] != "none" and config.transfer.warmup_with_policy) or resumed_from > 0
+            self.buffer.load_state_dict(replay)  # another capacity (total_steps changed) keeps the newest
+            if replay["capacity"] != self.buffer.capacity:
+                return [f"replay buffer of capacity {replay['capacity']:,} loaded into {self.buffer.capacity:,} "
+                        f"slots ({len(self.buffer):,} transitions kept)"]
+            return []
+        # Refill before updating again, with the current policy.
+        self.progress.warmup_until = self.progress.env_steps + cfg.learning_starts
+        return [f"no saved replay buffer (save_replay={config.save_replay}): "
+                f"{cfg.learning_starts:,} env steps of collection before updates resume"]
 
-    log = RunLog(run_dir, config.total_steps, resume_step=resumed_from, quiet=config.quiet)
-    if resumed_from:
-        log.message(f"resuming {run_dir} at env step {resumed_from:,} (stage {curriculum.stage_name})")
-        if replay_note:
-            log.message(replay_note)
-    elif transfer_info["mode"] != "none":
-        log.message(f"{transfer_info['mode']} transfer from {transfer_info['checkpoint']}")
-    stop_signal: list[int] = []
-    previous_handlers = {s: signal.signal(s, lambda signum, _: stop_signal.append(signum))
-                         for s in (signal.SIGTERM, signal.SIGINT)}
+    # --- collect and update --------------------------------------------------------------------------
 
-    def save_checkpoint(path: Path, resume_point: bool = True) -> None:
-        if config.save_replay and resume_point:  # first, so that a checkpoint never points past its buffer
-            tmp = checkpoints / "replay.pt.tmp"
-            checkpoints.mkdir(parents=True, exist_ok=True)
-            torch.save(buffer.state_dict(), tmp)
-            tmp.replace(checkpoints / "replay.pt")
-        save(path, agent, counters={"env_steps": loop["env_steps"], "episodes": loop["episodes"]}, extra={
-            "loop": dict(loop), "curriculum": curriculum.state_dict(), "transfer": transfer_info,
-            "rng": {"warmup": warmup_rng.bit_generator.state, "env": env.np_random.bit_generator.state},
-            "config": config_to_dict(config), "record": dict(record or {}),
-        })
-        if resume_point:
-            loop["last_checkpoint"] = loop["env_steps"]
+    @property
+    def done(self) -> bool:
+        return self.progress.env_steps >= self.config.total_steps
 
-    last_eval: dict[str, float] = {}
+    def warmup_action(self) -> np.ndarray | None:
+        """A uniform action from the env's action space during a fresh agent's warm-up, else None."""
+        if self.progress.env_steps < self.progress.warmup_until and not self.policy_warmup:
+            return self.env.action_space.sample()
+        return None
 
-    def evaluate() -> dict[str, float]:
-        rows = run_episodes(lambda o: agent.act(o, deterministic=True), eval_env, config.eval.episodes,
+    def collect(self, action: np.ndarray) -> bool:
+        """One env step into the replay buffer; True when the episode ended."""
+        try:
+            next_obs, reward, terminated, truncated, info = self.env.step(action)
+        except PhysicsError as err:
+            raise TrainingError(f"physics blow-up at env step {self.progress.env_steps:,}: {err}") from err
+        self.buffer.add(self.obs, action, reward, next_obs, terminated, truncated)
+        self.obs = next_obs
+        self.progress.env_steps += 1
+        self.episode_return += reward
+        self.fractional_sum += info["fractional_success"]
+        self.episode_length += 1
+        self._last_info = info
+        return terminated or truncated
+
+    def due_updates(self) -> int:
+        """How many gradient updates this env step earns (SACConfig.updates_per_step); 0 in the warm-up."""
+        cfg, progress = self.config.agent, self.progress
+        if progress.env_steps < progress.warmup_until or len(self.buffer) < cfg.batch_size:
+            return 0
+        progress.update_credit += cfg.updates_per_step
+        return int(progress.update_credit)
+
+    def spend_updates(self, n: int) -> None:
+        self.progress.update_credit -= n
+
+    def learning_rate(self) -> float:
+        return self.config.agent.learning_rate(self.progress.env_steps / self.config.total_steps)
+
+    def log_due(self) -> bool:
+        return self.progress.env_steps % self.config.log_every == 0
+
+    def log_progress(self, metrics: Mapping[str, float]) -> None:
+        """The console line and TensorBoard losses; a non-finite loss stops the run."""
+        step = self.progress.env_steps
+        bad = [k for k, v in metrics.items() if not math.isfinite(v)]
+        if bad:
+            raise TrainingError(f"non-finite {bad} at env step {step:,}: {dict(metrics)}")
+        now = time.monotonic()
+        updates = int(metrics.get("updates", self.agent.num_updates))
+        updates_per_s = (updates - self._updates_at_log) / max(now - self._time_at_log, 1e-9)
+        self._updates_at_log, self._time_at_log = updates, now
+        returns = [r for r, _ in self.recent]
+        stage = f"{self.curriculum.stage + 1}/{len(self.config.curriculum.stages)} {self.curriculum.stage_name}"
+        rate = self.log.progress(step, stage, float(np.mean(returns)) if returns else float("nan"),
+                                 float(np.mean([s for _, s in self.recent])) if self.recent else 0.0)
+        self.log.scalars(step, {f"train/{k}": v for k, v in metrics.items()})
+        self.log.scalars(step, {"time/steps_per_s": rate, "time/updates_per_s": updates_per_s,
+                                "curriculum/stage": self.curriculum.stage})
+
+    # --- the end of an episode -----------------------------------------------------------------------
+
+    def end_episode(self, stop_signal: Sequence[int] = ()) -> None:
+        """Log the episode, move the curriculum, evaluate and checkpoint when due, then reset the env.
+
+        On a stop signal it checkpoints and exits with EXIT_CODE_PREEMPTED (a population's loop stops its
+        members one by one, so it passes no signal here and exits itself).
+        """
+        progress, info = self.progress, self._last_info
+        step = progress.env_steps
+        progress.episodes += 1
+        success = bool(info["success"])
+        self.recent.append((self.episode_return, success))
+        row = {"env_step": step, "episode": progress.episodes, "stage": self.curriculum.stage,
+               "return": self.episode_return, "length": self.episode_length,
+               "fractional_success": info["fractional_success"],
+               "mean_fractional_success": self.fractional_sum / self.episode_length, "success": int(success),
+               "wall_time": time.monotonic() - self.started}
+        self.log.episodes.write(row)
+        self.log.scalars(step, {"episode/return": self.episode_return, "episode/length": self.episode_length,
+                                "episode/fractional_success": row["fractional_success"],
+                                "episode/mean_fractional_success": row["mean_fractional_success"],
+                                "episode/success_rate": float(np.mean([s for _, s in self.recent]))})
+        self.episode_return, self.fractional_sum, self.episode_length = 0.0, 0.0, 0
+        if self.curriculum.on_episode_end(step, success):
+            self.env.set_distribution(self.config.task.stages[self.curriculum.stage_name])
+            self.log.scalars(step, {"curriculum/stage": self.curriculum.stage})
+            self.log.stage(step, self.curriculum.stage_name)
+            self.log.message(f"  curriculum: stage {self.curriculum.stage_name} from env step {step:,}")
+        if self.config.eval.every and step - progress.last_eval >= self.config.eval.every:
+            self.evaluate()
+        progress.wall_time = time.monotonic() - self.started
+        if step - progress.last_checkpoint >= self.config.checkpoint_every or stop_signal:
+            self.save_checkpoint(self.latest)
+        if stop_signal:
+            self.log.message(f"stopped by signal {stop_signal[0]} at env step {step:,}; checkpoint {self.latest}; "
+                             "rerun the same command to resume")
+            raise SystemExit(EXIT_CODE_PREEMPTED)
+        self.obs, _ = self.env.reset()
+
+    def evaluate(self) -> dict[str, float]:
+        """The deterministic policy on the target stage's evaluation episodes; keeps the best agent."""
+        self.sync_agent()
+        config, step = self.config, self.progress.env_steps
+        rows = run_episodes(lambda o: self.agent.act(o, deterministic=True), self.eval_env, config.eval.episodes,
                             config.eval.seed, config.eval.initial_joint_noise)
         result = summarize(rows)
-        log.evaluations.write({"env_step": loop["env_steps"], "stage": curriculum.stage, **result})
-        log.scalars(loop["env_steps"], {f"eval/{k}": v for k, v in result.items() if k != "episodes"})
-        log.message(f"  eval at {loop['env_steps']:,}: fractional success {result['fractional_success_mean']:.3f}"
-                    f" +- {result['fractional_success_std']:.3f}, success rate {result['success_mean']:.2f},"
-                    f" return {result['return_mean']:.1f} ({config.eval.episodes} episodes, {target_stage})")
-        loop["last_eval"] = loop["env_steps"]
+        self.log.evaluations.write({"env_step": step, "stage": self.curriculum.stage, **result})
+        self.log.scalars(step, {f"eval/{k}": v for k, v in result.items() if k != "episodes"})
+        self.log.message(f"  eval at {step:,}: fractional success {result['fractional_success_mean']:.3f}"
+                         f" +- {result['fractional_success_std']:.3f}, success rate {result['success_mean']:.2f},"
+                         f" return {result['return_mean']:.1f} ({config.eval.episodes} episodes, {self.target_stage})")
+        self.progress.last_eval = step
         # Deterministic evaluations swing between consecutive checkpoints; keep the best one for evaluate.
-        if result["fractional_success_mean"] > loop["best_eval"]:
-            loop["best_eval"], loop["best_eval_step"] = result["fractional_success_mean"], loop["env_steps"]
-            save_checkpoint(best, resume_point=False)
-        last_eval.clear()
-        last_eval.update(result)
+        if result["fractional_success_mean"] > self.progress.best_eval:
+            self.progress.best_eval, self.progress.best_eval_step = result["fractional_success_mean"], step
+            self.save_checkpoint(self.best, resume_point=False)
+        self.last_eval = result
         return result
 
-    recent = deque(maxlen=RECENT_EPISODES)
-    episode_return, fractional_sum, episode_length = 0.0, 0.0, 0
-    obs, _ = env.reset()
-    started = time.monotonic() - loop["wall_time"]
-    updates_at_log, time_at_log = agent.num_updates, time.monotonic()
-    try:
-        while loop["env_steps"] < config.total_steps:
-            if loop["env_steps"] < loop["warmup_until"] and not policy_warmup:
-                action = warmup_rng.uniform(-1.0, 1.0, agent.act_dim).astype(np.float32)
-            else:
-                action = agent.act(obs)
-            try:
-                next_obs, reward, terminated, truncated, info = env.step(action)
-            except PhysicsError as err:
-                raise TrainingError(f"physics blow-up at env step {loop['env_steps']:,}: {err}") from err
-            buffer.add(obs, action, reward, next_obs, terminated, truncated)
-            obs = next_obs
-            loop["env_steps"] += 1
-            step = loop["env_steps"]
-            episode_return += reward
-            fractional_sum += info["fractional_success"]
-            episode_length += 1
+    def save_checkpoint(self, path: Path, resume_point: bool = True) -> None:
+        self.sync_agent()
+        if self.config.save_replay and resume_point:  # first, so that a checkpoint never points past its buffer
+            tmp = self.checkpoints / "replay.pt.tmp"
+            self.checkpoints.mkdir(parents=True, exist_ok=True)
+            torch.save(self.buffer.state_dict(), tmp)
+            tmp.replace(self.checkpoints / "replay.pt")
+        progress = self.progress
+        save(path, self.agent, counters={"env_steps": progress.env_steps, "episodes": progress.episodes}, extra={
+            "loop": dataclasses.asdict(progress), "curriculum": self.curriculum.state_dict(),
+            "transfer": self.transfer_info,
+            "rng": {"warmup": self.env.action_space.np_random.bit_generator.state,
+                    "env": self.env.np_random.bit_generator.state},
+            "config": config_to_dict(self.config), "record": self.record,
+        })
+        if resume_point:
+            progress.last_checkpoint = progress.env_steps
 
-            if step >= loop["warmup_until"] and len(buffer) >= cfg.batch_size:
-                loop["update_credit"] += cfg.updates_per_step
-                if cfg.lr_final is not None:
-                    agent.set_learning_rate(cfg.learning_rate(step / config.total_steps))
-                while loop["update_credit"] >= 1.0:
-                    agent.update(buffer.sample(cfg.batch_size))
-                    loop["update_credit"] -= 1.0
-
-            if step % config.log_every == 0:
-                metrics = agent.metrics()
-                bad = [k for k, v in metrics.items() if not math.isfinite(v)]
-                if bad:
-                    raise TrainingError(f"non-finite {bad} at env step {step:,}: {metrics}")
-                now = time.monotonic()
-                updates_per_s = (agent.num_updates - updates_at_log) / max(now - time_at_log, 1e-9)
-                updates_at_log, time_at_log = agent.num_updates, now
-                returns = [r for r, _ in recent]
-                rate = log.progress(step, f"{curriculum.stage + 1}/{len(config.curriculum.stages)} "
-                                          f"{curriculum.stage_name}",
-                                    float(np.mean(returns)) if returns else float("nan"),
-                                    float(np.mean([s for _, s in recent])) if recent else 0.0)
-                log.scalars(step, {f"train/{k}": v for k, v in metrics.items()})
-                log.scalars(step, {"time/steps_per_s": rate, "time/updates_per_s": updates_per_s,
-                                   "curriculum/stage": curriculum.stage})
-
-            if terminated or truncated:
-                loop["episodes"] += 1
-                success = bool(info["success"])
-                recent.append((episode_return, success))
-                row = {"env_step": step, "episode": loop["episodes"], "stage": curriculum.stage,
-                       "return": episode_return, "length": episode_length,
-                       "fractional_success": info["fractional_success"],
-                       "mean_fractional_success": fractional_sum / episode_length, "success": int(success),
-                       "wall_time": time.monotonic() - started}
-                log.episodes.write(row)
-                log.scalars(step, {"episode/return": episode_return, "episode/length": episode_length,
-                                   "episode/fractional_success": row["fractional_success"],
-                                   "episode/mean_fractional_success": row["mean_fractional_success"],
-                                   "episode/success_rate": float(np.mean([s for _, s in recent]))})
-                episode_return, fractional_sum, episode_length = 0.0, 0.0, 0
-                if curriculum.on_episode_end(step, success):
-                    env.set_distribution(config.task.stages[curriculum.stage_name])
-                    log.scalars(step, {"curriculum/stage": curriculum.stage})
-                    log.message(f"  curriculum: stage {curriculum.stage_name} from env step {step:,}")
-                if config.eval.every and step - loop["last_eval"] >= config.eval.every:
-                    evaluate()
-                loop["wall_time"] = time.monotonic() - started
-                if step - loop["last_checkpoint"] >= config.checkpoint_every or stop_signal:
-                    save_checkpoint(latest)
-                if stop_signal:
-                    log.message(f"stopped by signal {stop_signal[0]} at env step {step:,}; checkpoint {latest}; "
-                                "rerun the same command to resume")
-                    raise SystemExit(EXIT_CODE_PREEMPTED)
-                obs, _ = env.reset()
-
+    def finish(self) -> dict[str, Any]:
+        """The final evaluation, checkpoints and summary.json."""
+        progress = self.progress
         # The end of the last episode may just have been evaluated.
-        final_eval = dict(last_eval) if last_eval and loop["last_eval"] == loop["env_steps"] else evaluate()
-        loop["wall_time"] = time.monotonic() - started
-        save_checkpoint(latest)
-        save_checkpoint(final)
-        summary = {"env_steps": loop["env_steps"], "episodes": loop["episodes"], "updates": agent.num_updates,
-                   "wall_time_s": loop["wall_time"], "stage_switches": curriculum.switches,
-                   "curriculum_stages": list(config.curriculum.stages),
-                   "transfer": transfer_info, "final_eval": final_eval,
-                   "best_eval": {"env_step": loop["best_eval_step"], "fractional_success_mean": loop["best_eval"]}}
-        summary_path.write_text(json.dumps(summary, indent=2))
-        log.message(f"finished {loop['env_steps']:,} env steps in {loop['wall_time'] / 60:.1f} min; {run_dir}")
+        final_eval = self.last_eval if self.last_eval and progress.last_eval == progress.env_steps else self.evaluate()
+        progress.wall_time = time.monotonic() - self.started
+        self.save_checkpoint(self.latest)
+        self.save_checkpoint(self.final)
+        summary = {"env_steps": progress.env_steps, "episodes": progress.episodes, "updates": self.agent.num_updates,
+                   "wall_time_s": progress.wall_time, "stage_switches": self.curriculum.switches,
+                   "curriculum_stages": list(self.config.curriculum.stages),
+                   "transfer": self.transfer_info, "final_eval": final_eval,
+                   "best_eval": {"env_step": progress.best_eval_step, "fractional_success_mean": progress.best_eval}}
+        self.summary_path.write_text(json.dumps(summary, indent=2))
+        self.log.final(progress.env_steps, self._hparams(), {f"final/{k}": v for k, v in final_eval.items() if k != "episodes"})
+        self.log.message(f"finished {progress.env_steps:,} env steps in {progress.wall_time / 60:.1f} min: final "
+                         f"evaluation {final_eval['fractional_success_mean']:.3f} fractional success, success rate "
+                         f"{final_eval['success_mean']:.2f} ({self.config.eval.episodes} episodes); {self.run_dir}")
         return summary
+
+    def _hparams(self) -> dict[str, Any]:
+        config = self.config
+        return {"task": config.task.name, "curriculum": config.curriculum.name, "transfer": config.transfer.mode,
+                "agent.lr": config.agent.lr, "agent.lr_final": str(config.agent.lr_final),
+                "agent.hidden_sizes": str(list(config.agent.hidden_sizes)), "agent.batch_size": config.agent.batch_size,
+                "total_steps": config.total_steps, "seed": config.seed}
+
+    def close(self) -> None:
+        if hasattr(self, "log"):
+            self.log.close()
+
+
+@contextlib.contextmanager
+def stop_signals() -> Iterator[list[int]]:
+    """SIGTERM and SIGINT recorded in a list instead of stopping the process mid-step."""
+    received: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, _: received.append(signum)) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield received
     finally:
-        log.close()
-        for s, handler in previous_handlers.items():
+        for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Train (or resume, extend, or report a finished run) in `run_dir`; returns the run's summary.
+
+    The typed config is stored with the checkpoints (config_to_dict), and `record` beside it and in
+    `config.yaml` (e.g. the composed Hydra config, as plain containers).
+    """
+    run = Run(config, run_dir, record)
+    with RunLock(run.run_dir):
+        summary = run.finished_summary()
+        if summary is not None:
+            return summary
+        torch.set_num_threads(config.torch_threads)
+        try:
+            run.start()
+            agent, batch_size = run.agent, config.agent.batch_size
+            with stop_signals() as stop:
+                while not run.done:
+                    action = run.warmup_action()
+                    episode_ended = run.collect(agent.act(run.obs) if action is None else action)
+                    updates = run.due_updates()
+                    if updates:
+                        if config.agent.lr_final is not None:
+                            agent.set_learning_rate(run.learning_rate())
+                        for _ in range(updates):
+                            agent.update(run.buffer.sample(batch_size))
+                        run.spend_updates(updates)
+                    if run.log_due():
+                        run.log_progress(agent.metrics())
+                    if episode_ended:
+                        run.end_episode(stop)
+                return run.finish()
+        finally:
+            run.close()
+
+
+def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[str | Path],
+                     records: Sequence[Mapping[str, Any] | None] | None = None) -> list[dict[str, Any] | None]:
+    """Train K runs in one process, their SAC updates batched (agent/population.py); one folder per run.
+
+    Each run is what `train` would make of it (the same folder, checkpoints, logs and resume), except that
+    the members learn in one batched update. They step in lockstep, so they must share the task's env
+    settings (one episode length), batch size and update rate; they may differ in seed, curriculum,
+    transfer and learning rate. A member that fails (non-finite loss, physics blow-up) stops with its last
+    good checkpoint while the others go on. Returns each member's summary (None for a member that failed).
+    """
+    runs = [Run(c, d, r) for c, d, r in zip(configs, run_dirs, records or [None] * len(configs))]
+    if len(runs) != len(configs) or len(set(r.run_dir.resolve() for r in runs)) != len(runs):
+        raise ValueError("train_population needs one distinct run folder per config")
+    _check_lockstep(configs)
+    summaries: list[dict[str, Any] | None] = [None] * len(runs)
+    with contextlib.ExitStack() as held:
+        for run in runs:
+            held.enter_context(RunLock(run.run_dir))
+        todo = []
+        for k, run in enumerate(runs):
+            summaries[k] = run.finished_summary()
+            if summaries[k] is None:
+                todo.append(run)
+        if not todo:
+            return summaries
+        torch.set_num_threads(configs[0].torch_threads)
+        try:
+            for run in todo:
+                run.start()
+                run.log.console_prefix = f"seed={run.config.seed} "
+            population = Population([run.agent for run in todo])
+            for k, run in enumerate(todo):
+                run.sync_agent = functools.partial(population.copy_member_to, k, run.agent)
+            _population_loop(todo, population)
+        finally:
+            for run in todo:
+                run.close()
+    for k, run in enumerate(runs):
+        if summaries[k] is None and run.stopped is None:
+            summaries[k] = json.loads(run.summary_path.read_text())
+    return summaries
+
+
+def _check_lockstep(configs: Sequence[TrainConfig]) -> None:
+    first = configs[0]
+    for k, c in enumerate(configs):
+        differs = [name for name, a, b in (("task", c.task, first.task),
+                                           ("agent.batch_size", c.agent.batch_size, first.agent.batch_size),
+                                           ("agent.updates_per_step", c.agent.updates_per_step,
+                                            first.agent.updates_per_step),
+                                           ("torch_threads", c.torch_threads, first.torch_threads)) if a != b]
+        if differs:
+            raise ValueError(f"population member {k} (seed={c.seed}) differs from member 0 in {differs}; members "
+                             "step in lockstep and must share the task, batch size, update rate and threads")
+
+
+def _empty_batch(members: int, agent: SAC, batch_size: int) -> Batch:
+    """A batch with a leading member axis, filled in place by each member's replay buffer."""
+    shapes = {"obs": (agent.obs_dim,), "actions": (agent.act_dim,), "rewards": (), "next_obs": (agent.obs_dim,),
+              "dones": ()}
+    return Batch(*(torch.empty(members, batch_size, *shapes[name], device=agent.device) for name in Batch._fields))
+
+
+def _population_loop(runs: list[Run], population: Population) -> None:
+    batch_size = runs[0].config.agent.batch_size
+    schedule = any(r.config.agent.lr_final is not None for r in runs)
+    batch = _empty_batch(len(runs), runs[0].agent, batch_size)
+    active = list(range(len(runs)))  # members still collecting; the others' updates are computed, unused
+
+    def stop_member(k: int, err: TrainingError) -> None:
+        runs[k].stopped = str(err)
+        runs[k].log.message(f"member seed={runs[k].config.seed} stopped: {err}; its last good checkpoint is in "
+                            f"{runs[k].checkpoints}; the other members go on")
+        active.remove(k)
+
+    with stop_signals() as stop:
+        while active:
+            actions = population.act(np.stack([run.obs for run in runs]))
+            ended = []
+            for k in list(active):
+                warmup = runs[k].warmup_action()
+                try:
+                    if runs[k].collect(actions[k] if warmup is None else warmup):
+                        ended.append(k)
+                except TrainingError as err:
+                    stop_member(k, err)
+            # In lockstep the members earn the same updates; one still refilling its buffer holds all back.
+            updates = min([runs[k].due_updates() for k in active], default=0)
+            if updates:
+                if schedule:
+                    population.set_learning_rates([run.learning_rate() for run in runs])
+                for _ in range(updates):
+                    for k, run in enumerate(runs):
+                        run.buffer.sample_into(batch, k)
+                    population.update(batch)
+                for k in active:
+                    runs[k].spend_updates(updates)
+            logging = [k for k in active if runs[k].log_due()]
+            if logging:
+                metrics = population.metrics()
+                for k in logging:
+                    try:
+                        runs[k].log_progress(metrics[k])
+                    except TrainingError as err:
+                        stop_member(k, err)
+            for k in ended:
+                if k not in active:
+                    continue
+                runs[k].end_episode()
+                if stop:  # checkpoint each member at its episode's end, then leave
+                    runs[k].save_checkpoint(runs[k].latest)
+                    runs[k].log.message(f"stopped by signal {stop[0]} at env step {runs[k].progress.env_steps:,}; "
+                                        "rerun the same command to resume")
+                    active.remove(k)
+            if stop and not active:
+                raise SystemExit(EXIT_CODE_PREEMPTED)
+            for k in [k for k in active if runs[k].done]:
+                runs[k].finish()
+                active.remove(k)

@@ -2,8 +2,8 @@
 name: cpu_fast
 gamma: 0.99
 tau: 0.005
-lr: 0.0003
-lr_final: null      # a number: lr falls linearly to it over the run
+lr: 0.001
+lr_final: 0.0001    # lr falls linearly to it over the run (null: constant)
 batch_size: 128
 buffer_size: 1000000
 hidden_sizes: [128, 128]

@@ -7,7 +7,7 @@
 # - 5 s episodes (125 steps at 25 Hz) instead of 10 s: measured to learn about twice as fast;
 # - training starts jittered by up to 0.02 rad per joint (paper_fixed_jitter): a policy trained on the one
 #   fixed start learns one open-loop trajectory and fails under the evaluation's 0.02 rad start noise.
-# Evaluation is the paper's fixed task, with the fixed task's start-pose noise (task.eval_joint_noise).
+# Evaluation is the paper's fixed task, with the fixed task's start-pose noise (eval.initial_joint_noise).
 defaults:
   - override /task: fixed
   - override /curriculum: none
@@ -18,6 +18,9 @@ task:
     episode_seconds: 5.0
   stages:
     advanced: paper_fixed_jitter
+agent:  # SB3's constant rate, where cpu_fast falls from 1e-3 to 1e-4
+  lr: 0.0003
+  lr_final: null
 total_steps: 800000
 checkpoint_every: 20000
 eval:

@@ -118,7 +118,8 @@ PRESETS: dict[str, SACConfig] = {
     "cpu_fast": SACConfig(
         gamma=0.99,
         tau=0.005,
-        lr=3e-4,
+        lr=1e-3,  # falling linearly to 1e-4: a faster climb and a steadier end (docs/learning.md)
+        lr_final=1e-4,
         batch_size=128,
         buffer_size=1_000_000,
         hidden_sizes=(128, 128),

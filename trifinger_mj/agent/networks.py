@@ -26,31 +26,21 @@ def mlp(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> nn.Sequential
     return nn.Sequential(*layers)
 
 
-class Actor(nn.Module):
-    """pi(a|s) = affine(tanh(N(mean(s), std(s)))), mapped onto the action box [low, high]."""
+class SquashedGaussian(nn.Module):
+    """pi(a|s) = affine(tanh(N(mean(s), std(s)))), mapped onto the action box [low, high].
 
-    def __init__(
-        self,
-        obs_dim: int,
-        act_dim: int,
-        hidden_sizes: Sequence[int],
-        action_low: torch.Tensor,
-        action_high: torch.Tensor,
-    ) -> None:
+    Subclasses say how observations become the Gaussian's mean and log-std (``forward``); sampling,
+    log-probabilities and squashing live here once, for one agent's actor and a population's alike.
+    """
+
+    def __init__(self, act_dim: int, action_low: torch.Tensor, action_high: torch.Tensor) -> None:
         super().__init__()
-        # One head for mean and log-std: one matmul instead of two.
-        self.net = mlp(obs_dim, hidden_sizes, 2 * act_dim)
         # The bounds belong to the env the agent is built for, not to a checkpoint: not persistent.
         scale = (action_high - action_low) / 2.0
         self.register_buffer("action_scale", scale.float(), persistent=False)
         self.register_buffer("action_bias", ((action_high + action_low) / 2.0).float(), persistent=False)
         # Constant part of log pi: the Gaussian's normaliser and the Jacobian of the affine map.
         self.log_prob_offset = act_dim * (_HALF_LOG_2PI + 2.0 * _LOG_2) + float(torch.log(scale).sum())
-
-    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Mean and log-std of the Gaussian before the squashing."""
-        mean, log_std = self.net(obs).chunk(2, dim=-1)
-        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised action and its log-probability (shape [batch]).
@@ -80,9 +70,31 @@ class Actor(nn.Module):
         return torch.tanh(mean) * self.action_scale + self.action_bias
 
 
+class Actor(SquashedGaussian):
+    """The policy as one MLP whose head gives mean and log-std."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden_sizes: Sequence[int],
+        action_low: torch.Tensor,
+        action_high: torch.Tensor,
+    ) -> None:
+        super().__init__(act_dim, action_low, action_high)
+        # One head for mean and log-std: one matmul instead of two.
+        self.net = mlp(obs_dim, hidden_sizes, 2 * act_dim)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and log-std of the Gaussian before the squashing."""
+        mean, log_std = self.net(obs).chunk(2, dim=-1)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+
 class TwinQ(nn.Module):
     """Q1(s, a) and Q2(s, a), their weights stacked on a leading axis of 2 so that each layer is one
-    batched matmul, ``baddbmm(bias, x, W)`` with W laid out [2, in, out].
+    batched matmul, ``baddbmm(bias, x, W)`` with W laid out [2, in, out]. A population of K agents
+    stacks its members' pairs the same way (``num_q`` = 2K, member k's pair at 2k and 2k + 1).
 
     The first layer's weight is kept as two blocks, the observation rows and the action rows: the actor
     loss needs dQ/da only, and with the blocks apart its backward pass never touches the observation
@@ -90,10 +102,9 @@ class TwinQ(nn.Module):
     10x slower on the CPU. Initialised like nn.Linear (uniform in +-1/sqrt(fan_in)), each network on its own.
     """
 
-    num_q = 2
-
-    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int]) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], num_q: int = 2) -> None:
         super().__init__()
+        self.num_q = num_q
         widths = list(hidden_sizes)
         in_dim = obs_dim + act_dim
         self.obs_weight = _uniform(in_dim, self.num_q, obs_dim, widths[0])
@@ -106,7 +117,8 @@ class TwinQ(nn.Module):
         self.out_bias = _uniform(widths[-1], self.num_q, 1)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
-        """Both Q values, shape [2, batch].
+        """Both Q values, shape [2, batch]; ``obs`` and ``action`` are [batch, dim], or [num_q, batch, dim]
+        when each network gets its own inputs (a population).
 
         ``detach_params=True`` lets gradients reach the action but not the weights: the actor loss needs
         no critic weight gradients, and skipping them saves about a tenth of the update's work.

@@ -124,6 +124,15 @@ class ReplayBuffer:
         idx = torch.randint(self.size, (batch_size,), device=self.device, generator=self.generator)
         return Batch(*(array.index_select(0, idx) for array in self._arrays().values()))
 
+    def sample_into(self, batch: Batch, row: int) -> None:
+        """``sample(B)`` written into row ``row`` of a batch with a leading axis ([K, B, ...]), in place: a
+        population's members each fill their own row of one batch."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty ReplayBuffer")
+        idx = torch.randint(self.size, (batch.obs.shape[1],), device=self.device, generator=self.generator)
+        for array, out in zip(self._arrays().values(), batch):
+            torch.index_select(array, 0, idx, out=out[row])
+
     def state_dict(self) -> dict:
         """The filled part of the buffer, its write position and its sampler, as plain tensors and ints."""
         return {

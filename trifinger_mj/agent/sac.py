@@ -37,26 +37,32 @@ def td_target(
 ) -> torch.Tensor:
     """r + gamma (1 - done) (min_i Q'_i(s', a') - alpha log pi(a'|s')): the clipped double-Q soft target.
 
-    ``next_q`` is [2, B] from the target critic; everything else is [B] (alpha a scalar).
+    ``next_q`` is [2, B] from the target critic; everything else is [B] (alpha a scalar). For a population
+    every shape has a leading member axis K (``next_q`` [K, 2, B], alpha [K, 1]).
     """
-    soft_value = next_q.amin(0) - alpha * next_log_prob
+    soft_value = next_q.amin(-2) - alpha * next_log_prob
     return rewards + gamma * (1.0 - dones) * soft_value
 
 
 def critic_loss(q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Half the sum over both Q networks of their mean squared TD error (SB3's scaling), which is the
-    mean over both: one fused op, where the written-out form costs five and their backward passes."""
-    return F.mse_loss(q, target.expand_as(q))
+    mean over both: one fused op, where the written-out form costs five and their backward passes.
+    A population's ``q`` [K, 2, B] gives one loss per member, [K]."""
+    if q.ndim == 2:
+        return F.mse_loss(q, target.expand_as(q))
+    return F.mse_loss(q, target.unsqueeze(-2).expand_as(q), reduction="none").mean((-2, -1))
 
 
 def actor_loss(log_prob: torch.Tensor, q_pi: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
-    """E[alpha log pi(a|s) - min_i Q_i(s, a)], a ~ pi(.|s) reparameterised; ``q_pi`` is [2, B]."""
-    return (alpha * log_prob - q_pi.amin(0)).mean()
+    """E[alpha log pi(a|s) - min_i Q_i(s, a)], a ~ pi(.|s) reparameterised; ``q_pi`` is [2, B]
+    (a population's [K, 2, B] gives one loss per member)."""
+    return (alpha * log_prob - q_pi.amin(-2)).mean(-1)
 
 
 def temperature_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: float) -> torch.Tensor:
-    """-log(alpha) (log pi + target entropy): alpha rises while the entropy is below target."""
-    return -log_alpha * (log_prob.detach().mean() + target_entropy)
+    """-log(alpha) (log pi + target entropy): alpha rises while the entropy is below target (one loss per
+    member of a population, whose ``log_alpha`` is [K])."""
+    return -log_alpha * (log_prob.detach().mean(-1) + target_entropy)
 
 
 def polyak_update(target: list[torch.Tensor], online: list[torch.Tensor], tau: float) -> None:
@@ -122,7 +128,50 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-class SAC:
+class GraphedUpdates:
+    """CUDA-graph replay of an agent's ``_update(batch)``: eager warm-up updates on a side stream, then one
+    capture on static batch tensors, then copy-and-replay. Shared by the one-agent SAC and the population."""
+
+    device: torch.device
+
+    def _update_graphed(self, batch: Batch) -> None:
+        """Eager warm-up on a side stream, then capture one update on static tensors and replay it."""
+        if self._graph is not None:
+            for name, static, fresh in zip(Batch._fields, self._graph_batch, batch):
+                if fresh.shape != static.shape:
+                    raise ValueError(
+                        f"the captured CUDA-graph update takes batches shaped as at capture: {name} is "
+                        f"{list(fresh.shape)}, captured {list(static.shape)}; call discard_graph() to capture anew"
+                    )
+            for static, fresh in zip(self._graph_batch, batch):
+                static.copy_(fresh)
+            self._graph.replay()
+            return
+        if self._eager_updates_since_reset < GRAPH_WARMUP_UPDATES:
+            if self._warmup_stream is None:
+                self._warmup_stream = torch.cuda.Stream(self.device)
+            self._warmup_stream.wait_stream(torch.cuda.current_stream(self.device))
+            with torch.cuda.stream(self._warmup_stream):
+                self._update(batch)
+            torch.cuda.current_stream(self.device).wait_stream(self._warmup_stream)
+            self._eager_updates_since_reset += 1
+            return
+        self._graph_batch = Batch(*(t.clone() for t in batch))
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            self._update(self._graph_batch)
+        self._graph = graph
+        graph.replay()  # capturing records the kernels without running them
+
+    def discard_graph(self) -> None:
+        """Forget a captured update, e.g. after optimizer states were replaced by a checkpoint load."""
+        self._graph: torch.cuda.CUDAGraph | None = None
+        self._graph_batch: Batch | None = None
+        self._warmup_stream: torch.cuda.Stream | None = None
+        self._eager_updates_since_reset = 0
+
+
+class SAC(GraphedUpdates):
     """Actor, twin critic, its Polyak target and the temperature, with one Adam optimizer each."""
 
     def __init__(
@@ -150,6 +199,7 @@ class SAC:
                 f"got low={low.tolist()}, high={high.tolist()}"
             )
 
+        self.action_low, self.action_high = low, high
         self.actor = Actor(obs_dim, act_dim, config.hidden_sizes, low, high).to(self.device)
         self.critic = TwinQ(obs_dim, act_dim, config.hidden_sizes).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
@@ -170,10 +220,7 @@ class SAC:
         self.num_updates = 0
         self._metric_sums = torch.zeros(len(METRIC_NAMES), device=self.device)
         self._metric_count = 0
-        self._graph: torch.cuda.CUDAGraph | None = None
-        self._graph_batch: Batch | None = None
-        self._warmup_stream: torch.cuda.Stream | None = None
-        self._eager_updates_since_reset = 0
+        self.discard_graph()
 
     @classmethod
     def for_spaces(cls, observation_space: gym.Space, action_space: gym.Space, config: SACConfig | None = None) -> SAC:
@@ -253,41 +300,6 @@ class SAC:
 
         with torch.no_grad():
             self._metric_sums += torch.stack([loss_q, loss_pi, loss_alpha, alpha, q.mean(), -log_prob.mean()])
-
-    def _update_graphed(self, batch: Batch) -> None:
-        """Eager warm-up on a side stream, then capture one update on static tensors and replay it."""
-        if self._graph is not None:
-            for name, static, fresh in zip(Batch._fields, self._graph_batch, batch):
-                if fresh.shape != static.shape:
-                    raise ValueError(
-                        f"the captured CUDA-graph update takes batches shaped as at capture: {name} is "
-                        f"{list(fresh.shape)}, captured {list(static.shape)}; call discard_graph() to capture anew"
-                    )
-            for static, fresh in zip(self._graph_batch, batch):
-                static.copy_(fresh)
-            self._graph.replay()
-            return
-        if self._eager_updates_since_reset < GRAPH_WARMUP_UPDATES:
-            if self._warmup_stream is None:
-                self._warmup_stream = torch.cuda.Stream(self.device)
-            self._warmup_stream.wait_stream(torch.cuda.current_stream(self.device))
-            with torch.cuda.stream(self._warmup_stream):
-                self._update(batch)
-            torch.cuda.current_stream(self.device).wait_stream(self._warmup_stream)
-            self._eager_updates_since_reset += 1
-            return
-        self._graph_batch = Batch(*(t.clone() for t in batch))
-        graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(graph):
-            self._update(self._graph_batch)
-        self._graph = graph
-        graph.replay()  # capturing records the kernels without running them
-
-    def discard_graph(self) -> None:
-        """Forget a captured update, e.g. after optimizer states were replaced by a checkpoint load."""
-        self._graph = None
-        self._graph_batch = None
-        self._eager_updates_since_reset = 0
 
     def metrics(self) -> dict[str, float]:
         """Means over the updates since the last call (one host sync), the update count and learning rate."""

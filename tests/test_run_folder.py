@@ -1,0 +1,151 @@
+"""A run folder stays consistent through any sequence of launches, kills, reruns and extensions: one process
+per folder, the same folder for a run and its sweep, extension in place, TensorBoard without duplicates."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from trifinger_mj.run_lock import RunFolderBusy, RunLock
+from trifinger_mj.training import train
+
+from test_train_cli import TINY, run_cli
+from test_training import _tensorboard_steps, read_csv, tiny_config
+
+HOLD_LOCK = "import sys, time; from trifinger_mj.run_lock import RunLock\nwith RunLock(sys.argv[1]):\n" \
+            "    print('locked', flush=True); time.sleep(60)"
+
+
+def hold_lock(run_dir: Path) -> subprocess.Popen:
+    holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(run_dir)], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "locked"
+    return holder
+
+
+def test_a_second_process_fails_at_once_and_a_killed_ones_lock_is_taken_over(tmp_path):
+    holder = hold_lock(tmp_path)
+    try:
+        start = time.monotonic()
+        with pytest.raises(RunFolderBusy, match=rf"{tmp_path} is in use by pid {holder.pid} on "):
+            train(tiny_config(), tmp_path)
+        assert time.monotonic() - start < 5  # at once, without waiting
+        assert not (tmp_path / "episodes.csv").exists()
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    assert (tmp_path / "run.lock").exists()  # the killed process left its file, not its lock
+    assert train(tiny_config(), tmp_path)["env_steps"] == 300
+    with RunLock(tmp_path), RunLock(tmp_path / "other"):
+        pass  # released after a run, and per folder
+
+
+def test_the_cli_refuses_a_busy_folder_without_touching_it(tmp_path):
+    run_cli([*TINY, f"out_dir={tmp_path}"], tmp_path)
+    run_dir = next(tmp_path.rglob("summary.json")).parent
+    before = {p: p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file() and p.name != "run.lock"}
+    holder = hold_lock(run_dir)
+    try:
+        busy = run_cli([*TINY, "total_steps=300", f"out_dir={tmp_path}"], tmp_path, check=False)
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    assert busy.returncode == 1 and f"cannot train: {run_dir} is in use by pid {holder.pid}" in busy.stderr
+    after = {p: p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file() and p.name != "run.lock"}
+    assert {p: t for p, t in after.items() if ".hydra" not in str(p)} == \
+        {p: t for p, t in before.items() if ".hydra" not in str(p)}
+
+
+def test_a_population_refuses_if_any_member_folder_is_busy(tmp_path):
+    run_cli([*TINY, "population=2", f"out_dir={tmp_path}"], tmp_path)
+    first, second = sorted(p.parent for p in tmp_path.rglob("summary.json"))
+    rows = (first / "episodes.csv").read_text()
+    holder = hold_lock(second)
+    try:
+        busy = run_cli([*TINY, "total_steps=300", "population=2", f"out_dir={tmp_path}"], tmp_path, check=False)
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    assert busy.returncode == 1 and f"{second} is in use by pid" in busy.stderr
+    assert (first / "episodes.csv").read_text() == rows  # no member started
+
+
+def test_a_larger_total_steps_extends_the_run_in_its_folder(tmp_path):
+    run_cli([*TINY, f"out_dir={tmp_path}"], tmp_path)
+    run_dir = next(tmp_path.rglob("summary.json")).parent
+    longer = run_cli([*TINY, "total_steps=300", f"out_dir={tmp_path}"], tmp_path)
+    assert "already finished" not in longer.stdout and "resuming" in longer.stderr
+    assert [p.parent for p in tmp_path.rglob("summary.json")] == [run_dir]
+    steps = [int(r["env_step"]) for r in read_csv(run_dir / "episodes.csv")]
+    assert steps == list(range(25, 301, 25))  # continued from 200, no restart, no duplicates
+    assert yaml.safe_load((run_dir / "config.yaml").read_text())["total_steps"] == 300
+    shorter = run_cli([*TINY, "total_steps=250", f"out_dir={tmp_path}"], tmp_path)
+    assert "already finished at 300 env steps (asked for 250)" in shorter.stdout
+    assert yaml.safe_load((run_dir / "config.yaml").read_text())["total_steps"] == 300  # not rewritten
+
+
+def test_a_rerun_sweep_resumes_its_runs_in_the_single_run_folders(tmp_path):
+    run_cli(["-m", "seed=0,1", *TINY, f"out_dir={tmp_path}"], tmp_path)
+    runs = sorted(p.parent for p in tmp_path.rglob("summary.json"))
+    assert [p.name for p in runs] == ["seed=0", "seed=1"] and runs[0].parent.parent == tmp_path
+    again = run_cli(["-m", "seed=0,1", *TINY, f"out_dir={tmp_path}"], tmp_path)
+    assert again.stdout.count("already finished") == 2
+    single = run_cli([*TINY, "seed=1", f"out_dir={tmp_path}"], tmp_path)
+    assert "already finished" in single.stdout
+
+
+def test_population_setting_trains_one_folder_per_seed(tmp_path):
+    run_cli([*TINY, "seed=3", "population=2", f"out_dir={tmp_path}"], tmp_path)
+    runs = sorted(p.parent.name for p in tmp_path.rglob("summary.json"))
+    assert runs == ["seed=3", "seed=4"]
+    condition = next(tmp_path.rglob("summary.json")).parents[1]
+    for name in runs:
+        record = yaml.safe_load((condition / name / "config.yaml").read_text())
+        assert record["seed"] == int(name.split("=")[1])
+    assert run_cli([*TINY, "seed=4", f"out_dir={tmp_path}"], tmp_path).stdout.count("already finished") == 1
+    bad = run_cli([*TINY, "population=0", f"out_dir={tmp_path}/bad"], tmp_path, check=False)
+    assert bad.returncode == 2 and "population=0 is invalid: it must be a positive integer" in bad.stderr
+
+
+def test_a_run_killed_before_its_first_checkpoint_leaves_no_duplicate_points(tmp_path, monkeypatch):
+    from trifinger_mj.run_log import RunLog
+
+    original = RunLog.progress
+
+    def crash(self, current, *args):
+        if current == 50:
+            raise RuntimeError("killed")
+        return original(self, current, *args)
+
+    monkeypatch.setattr(RunLog, "progress", crash)
+    with pytest.raises(RuntimeError, match="killed"):
+        train(tiny_config(), tmp_path)
+    monkeypatch.undo()
+    time.sleep(1.1)  # event files are ordered by their creation second (see test_training)
+    train(tiny_config(), tmp_path)
+    steps = _tensorboard_steps(tmp_path, "train/critic_loss")
+    assert steps == sorted(set(steps)) and steps[0] == 50
+
+
+def test_train_log_tensorboard_texts_and_hparams(tmp_path):
+    train(tiny_config(quiet=True), tmp_path)
+    log = (tmp_path / "train.log").read_text()
+    assert "[ 16.7%] step 50/300" in log and "finished 300 env steps" in log
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path / "tb"))
+    events.Reload()
+    texts = events.Tags()["tensors"]
+    assert "config/text_summary" in texts and "curriculum/stage_name/text_summary" in texts
+    assert "final/fractional_success_mean" in events.Tags()["scalars"]
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+
+    plugins = {value.metadata.plugin_data.plugin_name for path in (tmp_path / "tb").glob("events.*")
+               for event in EventFileLoader(str(path)).Load() for value in event.summary.value}
+    assert "hparams" in plugins  # the settings and final metrics, in the run's own event file

@@ -1,0 +1,300 @@
+"""A population: K independent SAC agents whose updates run as one batched computation.
+
+Each member is an agent of its own (initialisation, temperature, optimizer state, update count, learning
+rate); its replay buffer, env and exploration stay its own outside this class. The members' weights are
+stacked on a leading member axis, so each layer of all K actors, or of all 2K Q networks, is one batched
+matrix product, and one population update costs less than K single ones (docs/benchmarks.md).
+
+The one-agent `SAC` is the reference and the interface to everything else: `Population(agents)` stacks K
+of them, and `copy_member_to(k, agent)` writes member k back into one, so checkpoints, evaluation and
+transfer use the one-agent code unchanged. The losses are sac.py's, one per member, summed so that each
+member's gradient is what it would be alone. Adam is written out here (torch's formula) because each
+member keeps its own step count and learning rate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from trifinger_mj.agent.networks import LOG_STD_MAX, LOG_STD_MIN, Actor, SquashedGaussian, TwinQ
+from trifinger_mj.agent.replay import Batch
+from trifinger_mj.agent.sac import (
+    METRIC_NAMES,
+    SAC,
+    GraphedUpdates,
+    actor_loss,
+    clear_grads,
+    critic_loss,
+    polyak_update,
+    td_target,
+    temperature_loss,
+)
+
+# Settings members may differ in: the train loop sets each member's learning rate.
+PER_MEMBER_SETTINGS = ("lr", "lr_final")
+
+# Where member k lives in a stacked tensor, as a view shaped like that member's own tensor.
+MemberView = Callable[[torch.Tensor, int], torch.Tensor]
+
+
+def _row(stacked: torch.Tensor, k: int) -> torch.Tensor:
+    return stacked[k]
+
+
+def _pair(stacked: torch.Tensor, k: int) -> torch.Tensor:  # a twin critic: rows 2k and 2k + 1
+    return stacked[2 * k : 2 * k + 2]
+
+
+def _linear_weight(stacked: torch.Tensor, k: int) -> torch.Tensor:  # nn.Linear keeps [out, in]
+    return stacked[k].T
+
+
+def _linear_bias(stacked: torch.Tensor, k: int) -> torch.Tensor:
+    return stacked[k, 0]
+
+
+class StackedActor(SquashedGaussian):
+    """K actors' MLPs with their weights stacked: each layer one ``baddbmm`` over [K, B, in] inputs."""
+
+    def __init__(self, actors: Sequence[Actor], action_low: torch.Tensor, action_high: torch.Tensor) -> None:
+        linears = [[m for m in actor.net if isinstance(m, nn.Linear)] for actor in actors]
+        super().__init__(linears[0][-1].out_features // 2, action_low, action_high)
+        members = len(actors)
+        self.weights = nn.ParameterList(
+            [nn.Parameter(torch.empty(members, layer.in_features, layer.out_features)) for layer in linears[0]])
+        self.biases = nn.ParameterList([nn.Parameter(torch.empty(members, 1, layer.out_features)) for layer in linears[0]])
+
+    def params_and_views(self) -> list[tuple[nn.Parameter, MemberView]]:
+        """The stacked parameters in the order of one Actor's ``parameters()``, with their member views."""
+        return [pair for w, b in zip(self.weights, self.biases) for pair in ((w, _linear_weight), (b, _linear_bias))]
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and log-std for observations [K, B, obs_dim]."""
+        x = obs
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(bias, x, weight)
+            if i < len(self.weights) - 1:
+                x = x.relu_()
+        mean, log_std = x.chunk(2, dim=-1)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+
+class StackedAdam:
+    """Adam (torch's formula, no weight decay) on tensors stacked on a member axis, with one step count and
+    one learning rate per member. A tensor may hold several rows per member (a twin critic holds two)."""
+
+    def __init__(self, params: Sequence[torch.Tensor], members: int, betas: tuple[float, float] = (0.9, 0.999),
+                 eps: float = 1e-8) -> None:
+        self.params = list(params)
+        self.members = members
+        self.betas, self.eps = betas, eps
+        device = self.params[0].device
+        self.exp_avgs = [torch.zeros_like(p) for p in self.params]
+        self.exp_avg_sqs = [torch.zeros_like(p) for p in self.params]
+        self.steps = torch.zeros(members, device=device)
+        self.lr = torch.zeros(members, device=device)
+        # The member axis of each tensor as a broadcastable shape: [members * rows, 1, ...].
+        self._rows = [p.shape[0] // members for p in self.params]
+        self._shapes = [(-1,) + (1,) * (p.ndim - 1) for p in self.params]
+
+    def _per_tensor(self, values: torch.Tensor) -> list[torch.Tensor]:
+        """A per-member [K] value as one broadcastable view per tensor."""
+        return [(values if rows == 1 else values.repeat_interleave(rows)).view(shape)
+                for rows, shape in zip(self._rows, self._shapes)]
+
+    @torch.no_grad()
+    def step(self) -> None:
+        beta1, beta2 = self.betas
+        grads = [p.grad for p in self.params]
+        self.steps += 1
+        step_size = self.lr / (1.0 - beta1**self.steps)
+        bias_correction2_sqrt = (1.0 - beta2**self.steps).sqrt()
+        torch._foreach_lerp_(self.exp_avgs, grads, 1.0 - beta1)
+        torch._foreach_mul_(self.exp_avg_sqs, beta2)
+        torch._foreach_addcmul_(self.exp_avg_sqs, grads, grads, value=1.0 - beta2)
+        denoms = torch._foreach_sqrt(self.exp_avg_sqs)
+        torch._foreach_div_(denoms, self._per_tensor(bias_correction2_sqrt))
+        torch._foreach_add_(denoms, self.eps)
+        steps = torch._foreach_mul(self.exp_avgs, self._per_tensor(step_size))
+        torch._foreach_div_(steps, denoms)
+        torch._foreach_sub_(self.params, steps)
+
+    @torch.no_grad()
+    def load_member(self, k: int, optimizer: torch.optim.Adam, member_params: Sequence[torch.Tensor],
+                    views: Sequence[MemberView]) -> None:
+        """Member k's moments, step count and learning rate from a one-agent Adam (zeros if it never stepped)."""
+        states = [optimizer.state.get(p) for p in member_params]
+        for exp_avg, exp_avg_sq, state, view in zip(self.exp_avgs, self.exp_avg_sqs, states, views):
+            view(exp_avg, k).copy_(state["exp_avg"] if state else 0.0)
+            view(exp_avg_sq, k).copy_(state["exp_avg_sq"] if state else 0.0)
+        self.steps[k] = float(states[0]["step"]) if states[0] else 0.0
+        self.lr[k] = optimizer.param_groups[0]["lr"]
+
+    @torch.no_grad()
+    def store_member(self, k: int, optimizer: torch.optim.Adam, member_params: Sequence[torch.Tensor],
+                     views: Sequence[MemberView]) -> None:
+        """Write member k into a one-agent Adam, as torch's fused Adam keeps its state."""
+        steps = float(self.steps[k])
+        optimizer.param_groups[0]["lr"] = float(self.lr[k])
+        if steps == 0:  # never stepped: a fresh optimizer has no state either
+            optimizer.state.clear()
+            return
+        for p, exp_avg, exp_avg_sq, view in zip(member_params, self.exp_avgs, self.exp_avg_sqs, views):
+            optimizer.state[p] = {"step": torch.tensor(steps, dtype=torch.float32, device=p.device),
+                                  "exp_avg": view(exp_avg, k).clone(), "exp_avg_sq": view(exp_avg_sq, k).clone()}
+
+
+class Population(GraphedUpdates):
+    """K SAC agents with the same networks, trained in one batched update.
+
+    Members may differ in their weights, temperatures, optimizer states, update counts and learning rates;
+    the rest of their SACConfig must be the same (PER_MEMBER_SETTINGS lists what may differ).
+    """
+
+    def __init__(self, agents: Sequence[SAC]) -> None:
+        if not agents:
+            raise ValueError("a Population needs at least one agent")
+        first = agents[0]
+
+        def shared_settings(agent: SAC) -> dict:
+            return {k: v for k, v in dataclasses.asdict(agent.config).items() if k not in PER_MEMBER_SETTINGS}
+
+        for k, agent in enumerate(agents):
+            if shared_settings(agent) != shared_settings(first) or (agent.obs_dim, agent.act_dim) != (first.obs_dim, first.act_dim):
+                raise ValueError(f"population member {k} has other networks or settings than member 0 "
+                                 f"(members may differ only in {list(PER_MEMBER_SETTINGS)})")
+            if not (torch.equal(agent.action_low, first.action_low) and torch.equal(agent.action_high, first.action_high)):
+                raise ValueError(f"population member {k} has other action bounds than member 0")
+        self.size = members = len(agents)
+        self.config = first.config
+        self.device = first.device
+        self.obs_dim, self.act_dim = first.obs_dim, first.act_dim
+        self.target_entropy = first.target_entropy
+        hidden = first.config.hidden_sizes
+
+        self.actor = StackedActor([a.actor for a in agents], first.action_low, first.action_high).to(self.device)
+        self.critic = TwinQ(self.obs_dim, self.act_dim, hidden, num_q=2 * members).to(self.device)
+        self.critic_target = TwinQ(self.obs_dim, self.act_dim, hidden, num_q=2 * members).to(self.device)
+        self.critic_target.requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.zeros(members, device=self.device))
+        actor_views = self.actor.params_and_views()
+        self._actor_params = [p for p, _ in actor_views]
+        self._critic_params = list(self.critic.parameters())
+        self._target_params = list(self.critic_target.parameters())
+        # (stacked tensors, the member's tensors, views) per part; the Adam of each trainable part.
+        self._parts: list[tuple[list[torch.Tensor], Callable[[SAC], list[torch.Tensor]], list[MemberView]]] = [
+            (self._actor_params, lambda a: a._actor_params, [v for _, v in actor_views]),
+            (self._critic_params, lambda a: a._critic_params, [_pair] * len(self._critic_params)),
+            (self._target_params, lambda a: a._target_params, [_pair] * len(self._target_params)),
+            ([self.log_alpha], lambda a: [a.log_alpha], [_row]),
+        ]
+        self.actor_optimizer = StackedAdam(self._actor_params, members)
+        self.critic_optimizer = StackedAdam(self._critic_params, members)
+        self.alpha_optimizer = StackedAdam([self.log_alpha], members)
+        self._optimizers = [  # (stacked Adam, the member's Adam, part index in _parts)
+            (self.actor_optimizer, lambda a: a.actor_optimizer, 0),
+            (self.critic_optimizer, lambda a: a.critic_optimizer, 1),
+            (self.alpha_optimizer, lambda a: a.alpha_optimizer, 3),
+        ]
+        self.num_updates = [0] * members
+        self._metric_sums = torch.zeros(members, len(METRIC_NAMES), device=self.device)
+        self._metric_count = 0
+        for k, agent in enumerate(agents):
+            self.copy_member_from(k, agent)
+        self.discard_graph()
+
+    @torch.no_grad()
+    def copy_member_from(self, k: int, agent: SAC) -> None:
+        """Member k becomes `agent`: weights, temperature, optimizer states, update count, learning rate."""
+        for stacked, member_params, views in self._parts:
+            for s, m, view in zip(stacked, member_params(agent), views):
+                view(s, k).copy_(m)
+        for stacked_adam, member_adam, part in self._optimizers:
+            stacked_adam.load_member(k, member_adam(agent), self._parts[part][1](agent), self._parts[part][2])
+        self.num_updates[k] = agent.num_updates
+
+    @torch.no_grad()
+    def copy_member_to(self, k: int, agent: SAC) -> None:
+        """Write member k into a one-agent SAC (to checkpoint, evaluate or hand it on)."""
+        for stacked, member_params, views in self._parts:
+            for s, m, view in zip(stacked, member_params(agent), views):
+                m.copy_(view(s, k))
+        for stacked_adam, member_adam, part in self._optimizers:
+            stacked_adam.store_member(k, member_adam(agent), self._parts[part][1](agent), self._parts[part][2])
+        agent.num_updates = self.num_updates[k]
+        agent.discard_graph()  # its optimizer states were replaced
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """One action per member for observations [K, obs_dim], as float32 numpy [K, act_dim]."""
+        with torch.inference_mode():
+            obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(1)
+            action = self.actor.deterministic(obs_t) if deterministic else self.actor.explore(obs_t)
+            return action.squeeze(1).cpu().numpy()
+
+    def set_learning_rates(self, lrs: Sequence[float]) -> None:
+        """One learning rate per member, for its actor, critic and temperature alike. The rates live in a
+        device tensor that a captured CUDA graph reads, so a new rate needs no new capture."""
+        rates = torch.as_tensor(list(lrs), dtype=torch.float32, device=self.device)
+        for optimizer in (self.actor_optimizer, self.critic_optimizer, self.alpha_optimizer):
+            optimizer.lr.copy_(rates)
+
+    def _q(self, critic: TwinQ, obs: torch.Tensor, action: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
+        """Each member's two Q values, [K, 2, B], for inputs [K, B, dim]: member k's pair sees member k's batch."""
+        q = critic(obs.repeat_interleave(2, dim=0), action.repeat_interleave(2, dim=0), detach_params)
+        return q.view(self.size, 2, -1)
+
+    def update(self, batch: Batch) -> None:
+        """One gradient step for every member; ``batch`` has a leading member axis ([K, B, ...])."""
+        if self.config.cuda_graph:
+            self._update_graphed(batch)
+        else:
+            self._update(batch)
+        self.num_updates = [n + 1 for n in self.num_updates]
+        self._metric_count += 1
+
+    def _update(self, batch: Batch) -> None:
+        cfg = self.config
+        alpha = self.log_alpha.detach().exp().unsqueeze(-1)  # [K, 1]
+
+        # The same steps as SAC._update, with one loss per member, summed: no member's gradient sees another's.
+        with torch.no_grad():
+            next_action, next_log_prob = self.actor.sample(batch.next_obs)
+            next_q = self._q(self.critic_target, batch.next_obs, next_action)
+            target = td_target(batch.rewards, batch.dones, next_q, next_log_prob, alpha, cfg.gamma)
+        q = self._q(self.critic, batch.obs, batch.actions)
+        loss_q = critic_loss(q, target)
+        clear_grads(self._critic_params)
+        loss_q.sum().backward()
+        self.critic_optimizer.step()
+
+        action, log_prob = self.actor.sample(batch.obs)
+        q_pi = self._q(self.critic, batch.obs, action, detach_params=True)
+        loss_pi = actor_loss(log_prob, q_pi, alpha)
+        loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
+        clear_grads(self._actor_params + [self.log_alpha])
+        (loss_pi + loss_alpha if cfg.learn_alpha else loss_pi).sum().backward()
+        self.actor_optimizer.step()
+        if cfg.learn_alpha:
+            self.alpha_optimizer.step()
+
+        polyak_update(self._target_params, self._critic_params, cfg.tau)
+
+        with torch.no_grad():
+            self._metric_sums += torch.stack(
+                [loss_q, loss_pi, loss_alpha, alpha.squeeze(-1), q.mean((-2, -1)), -log_prob.mean(-1)], dim=1)
+
+    def metrics(self) -> list[dict[str, float]]:
+        """Per member, SAC.metrics(): means over the updates since the last call, update count, learning rate."""
+        lrs = self.critic_optimizer.lr.tolist()
+        counters = [{"updates": float(n), "lr": lr} for n, lr in zip(self.num_updates, lrs)]
+        if self._metric_count == 0:
+            return counters
+        means = (self._metric_sums / self._metric_count).tolist()
+        self._metric_sums.zero_()
+        self._metric_count = 0
+        return [{**dict(zip(METRIC_NAMES, row)), **c} for row, c in zip(means, counters)]

@@ -1,0 +1,89 @@
+"""A population's training speed: env steps/s per member for K members in one process against single runs.
+
+    python -m trifinger_mj.bench population [--members 1,2,4,8] [--threads 1,2] [--agents cpu_fast,causalworld]
+                                            [--steps 2000] [--rounds 2] [overrides ...]
+
+For each agent preset and torch thread count, trains `--steps` env steps of the composed config (default
+`+experiment=quickstart`, learning from env step 256 on, no evaluation but the final one) as one single run
+and as populations of K members (`training.train_population`), alternating in rounds, all in this process.
+A population's rate is its members' env steps over its wall time (K x steps / seconds); the ratio is that
+over the single run's rate, the best round of each. One core's worth of single runs is one run at a time,
+so a ratio above 1 is what the population saves on a laptop's seed sweep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from trifinger_mj import training
+from trifinger_mj.bench.train import compose
+from trifinger_mj.config import TrainConfig
+
+
+def bench_config(overrides: Sequence[str], agent: str, steps: int, threads: int) -> TrainConfig:
+    config = compose([*overrides, f"agent={agent}"])
+    return dataclasses.replace(
+        config, total_steps=steps, torch_threads=threads, quiet=True, checkpoint_every=steps,
+        agent=dataclasses.replace(config.agent, learning_starts=256, device="cpu"),
+        eval=dataclasses.replace(config.eval, every=0, episodes=1))
+
+
+def time_members(config: TrainConfig, members: int) -> float:
+    """Wall seconds to train `members` seeds of `config`: one single run (members=0) or a population."""
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        if members == 0:
+            training.train(config, Path(tmp) / "single")
+        else:
+            configs = [dataclasses.replace(config, seed=k) for k in range(members)]
+            training.train_population(configs, [Path(tmp) / f"seed={k}" for k in range(members)])
+        return time.perf_counter() - start
+
+
+def _ints(text: str) -> list[int]:
+    values = [int(v) for v in text.split(",")]
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"expected positive integers separated by commas, got {text!r}")
+    return values
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m trifinger_mj.bench population",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("overrides", nargs="*", default=["+experiment=quickstart"],
+                        help="Hydra overrides, as for trifinger_mj.train (default: +experiment=quickstart)")
+    parser.add_argument("--members", type=_ints, default=[1, 2, 4, 8], help="population sizes (default 1,2,4,8)")
+    parser.add_argument("--threads", type=_ints, default=[1, 2], help="torch thread counts (default 1,2)")
+    parser.add_argument("--agents", default="cpu_fast,causalworld", help="agent presets (default cpu_fast,causalworld)")
+    parser.add_argument("--steps", type=int, default=2000, help="env steps per member (default 2000; updates from 256)")
+    parser.add_argument("--rounds", type=int, default=2, help="alternating rounds; the best counts (default 2)")
+    args = parser.parse_args(argv)
+    if args.steps < 512 or args.rounds < 1:
+        parser.error(f"--steps must be at least 512 and --rounds at least 1; got {args.steps} and {args.rounds}")
+    print(f"{args.steps:,} env steps per member of {' '.join(args.overrides)}; best of {args.rounds} rounds\n")
+    print("| agent | threads | K | single run: env steps/s | population: env steps/s per member | ratio |")
+    print("|---|---|---|---|---|---|")
+    for agent in args.agents.split(","):
+        for threads in args.threads:
+            config = bench_config(args.overrides, agent, args.steps, threads)
+            time_members(dataclasses.replace(config, total_steps=300), 1)  # untimed: first-use costs
+            best: dict[int, float] = {}
+            for _ in range(args.rounds):
+                for members in [0, *args.members]:
+                    seconds = time_members(config, members)
+                    best[members] = min(best.get(members, float("inf")), seconds)
+            single = args.steps / best[0]
+            for members in args.members:
+                per_member = members * args.steps / best[members]
+                print(f"| {agent} | {threads} | {members} | {single:.0f} | {per_member:.0f} | {per_member / single:.2f}x |",
+                      flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
