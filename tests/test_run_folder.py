@@ -149,3 +149,15 @@ def test_train_log_tensorboard_texts_and_hparams(tmp_path):
     plugins = {value.metadata.plugin_data.plugin_name for path in (tmp_path / "tb").glob("events.*")
                for event in EventFileLoader(str(path)).Load() for value in event.summary.value}
     assert "hparams" in plugins  # the settings and final metrics, in the run's own event file
+
+
+def test_population_members_resolve_their_own_transfer_source(tmp_path):
+    run_cli([*TINY, "population=2", f"out_dir={tmp_path}/source"], tmp_path)
+    condition = next(Path(tmp_path, "source").rglob("summary.json")).parents[1]
+    run_cli([*TINY, "population=2", "transfer=policy", f"transfer.source='{condition}/seed=${{seed}}'",
+             f"out_dir={tmp_path}/target"], tmp_path)
+    import json
+
+    for summary in sorted(Path(tmp_path, "target").rglob("summary.json")):
+        seed = summary.parent.name
+        assert f"/{seed}/checkpoints/final.pt" in json.loads(summary.read_text())["transfer"]["checkpoint"]

@@ -8,7 +8,6 @@ conf/hydra/help/train.yaml.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import re
 import sys
@@ -16,7 +15,7 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from trifinger_mj.paths import data_dir
 from trifinger_mj.config import TrainConfig
@@ -69,11 +68,16 @@ def main(cfg: DictConfig) -> None:
             train(config, run_dir, record)
             print_next_steps(config, [run_dir])
             return
-        # Members are the runs seed=S..S+K-1 beside this one, each in the folder a single run would use.
+        # Members are the runs seed=S..S+K-1 beside this one, each in the folder a single run would use, each
+        # config resolved with its own seed (e.g. transfer.source=.../seed=${seed}).
         seeds = [config.seed + k for k in range(population)]
         dirs = [run_dir.parent / f"seed={seed}" for seed in seeds]
-        summaries = train_population([dataclasses.replace(config, seed=seed) for seed in seeds], dirs,
-                                     [{**record, "seed": seed} for seed in seeds])
+        records = [member_record(cfg, seed) for seed in seeds]
+        try:
+            configs = [checked_config(r) for r in records]
+        except (TypeError, ValueError) as err:
+            config_error(err)
+        summaries = train_population(configs, dirs, records)
     except TrainingError as err:
         print(f"training stopped: {err}\nthe last good checkpoint is in {run_dir / 'checkpoints'}", file=sys.stderr)
         raise SystemExit(1) from None
@@ -88,6 +92,14 @@ def main(cfg: DictConfig) -> None:
               f"their last good checkpoints are kept): {', '.join(failed)}", file=sys.stderr)
         raise SystemExit(1)
     print_next_steps(config, dirs)
+
+
+def member_record(cfg: DictConfig, seed: int) -> dict:
+    """The composed config with `seed` set, resolved as plain containers."""
+    member = cfg.copy()
+    with open_dict(member):
+        member.seed = seed
+    return OmegaConf.to_container(member, resolve=True)
 
 
 def print_next_steps(config: TrainConfig, run_dirs: list[Path]) -> None:
