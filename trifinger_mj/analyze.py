@@ -57,17 +57,16 @@ class Run:
 
 
 def find_runs(paths: list[Path], metric: str, target_stage_only: bool = False) -> list[Run]:
-    """Every run (a folder with episodes.csv) under `paths`."""
+    """Every run (a folder with episodes.csv, or a study's exported curve.csv: curve_files) under `paths`."""
     runs = []
     for root in paths:
         if not root.exists():
             raise ValueError(f"{root} does not exist")
-        for csv_path in sorted(root.rglob("episodes.csv")):
+        for csv_path in curve_files(root):
             run_dir = csv_path.parent
             match = _SEED_DIR.match(run_dir.name)
             condition, seed = (run_dir.parent.name, int(match.group(1))) if match else (run_dir.name, 0)
-            with open(csv_path, newline="") as f:
-                rows = list(csv.DictReader(f))
+            rows = read_curve(csv_path)
             if not rows:
                 continue
             steps = np.array([int(r["env_step"]) for r in rows], dtype=float)
@@ -93,6 +92,35 @@ def find_runs(paths: list[Path], metric: str, target_stage_only: bool = False) -
             runs.append(Run(run_dir, condition, seed, steps, values, stages, wall_times, summary, evaluation,
                             eval_curve))
     return runs
+
+
+CURVE_FILE = "curve.csv"  # a run's binned learning curve, as `python -m trifinger_mj.study` exports it
+
+
+def curve_files(root: Path) -> list[Path]:
+    """Each run's per-episode log (episodes.csv) below `root`, or where a folder has none, its exported binned
+    curve (curve.csv): analyze reads a study's results/ folder as it reads run folders."""
+    logs = set(root.rglob("episodes.csv"))
+    binned = {p for p in root.rglob(CURVE_FILE) if not (p.parent / "episodes.csv").exists()}
+    return sorted(logs | binned)
+
+
+def read_curve(path: Path) -> list[dict[str, str]]:
+    """The rows of episodes.csv; a binned curve.csv (a row per bin: its last episode's env step, its number of
+    `episodes`, their means) comes back as per-episode rows again, each bin's episodes at env steps spread
+    evenly over the bin with the bin's means, so that windows of episodes (start, final, rolling means) mean
+    what they do on the full log: exactly so for windows of whole bins."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if path.name != CURVE_FILE:
+        return rows
+    episodes, previous = [], 0
+    for row in rows:
+        count, end = int(row["episodes"]), int(row["env_step"])
+        for j in range(1, count + 1):
+            episodes.append({**row, "env_step": str(previous + round(j * (end - previous) / count))})
+        previous = end
+    return episodes
 
 
 def target_stage_of(summary: dict, stages: np.ndarray) -> int:

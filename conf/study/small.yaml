@@ -1,0 +1,116 @@
+# The paper's study at laptop scale: python -m trifinger_mj.study small   (--dry-run lists it, --status)
+# Every comparison of Wang and Jin's section 5 on the three target tasks, 3 seeds each, in about 5.5 hours
+# on a 2-core laptop (two one-thread jobs side by side); it resumes, so it may span several sittings. It
+# writes runs/study/small/, results/small/ (kept in the repository) and docs/study.md.
+#
+# What every run shares (`overrides`), and why:
+# - the quickstart's action interface and learning-rate schedule (task.env.max_target_step=0.03,
+#   agent.lr=0.001 agent.lr_final=0.0001: docs/learning.md): on the fixed push they turned a chaotic strike
+#   into a steered push (0.98 against 0.82 after 60 min) and, on the random-goal task, from-scratch runs
+#   evaluated at 0.34 / 0.48 after 100 k / 200 k steps where CausalWorld's interface gave 0.13 at 100 k.
+#   They apply to every run, pre-training included: a transferred agent must act on the interface it
+#   learned on, so the fixed-push pre-training here is the quickstart (+experiment=quickstart at 200 k).
+# - evaluations during training every 10 k steps on 10 episodes of the target task: a target-task curve
+#   for curricula too (their training curve shows the easier stage first).
+#
+# Budgets (env steps) and the wall-time arithmetic, at the issue's 230 env steps/s per one-thread job,
+# 2 jobs side by side (460/s), evaluation at about 1,000 env steps/s per job (measured, busy machine):
+#   pre-training  fixed push  3 seeds x 200 k =   600 k   (the quickstart's curves cross 0.9 at 175-330 k)
+#                 grasp       3 seeds x  20 k =    60 k   (a tenth of the fixed push, as in the paper)
+#   target tasks  size 7 + goal 9 + mass 7 = 23 conditions x 3 seeds = 69 runs x 100 k = 6,900 k
+#   training      7,560 k / 460/s                                          = 4 h 34 min
+#   evaluations during training (10 x 10 episodes x 125 steps per 100 k)     ~ 0.9 M steps: 8 min
+#   final evaluation 69 x 2 splits + 6 x 1 split, 100 episodes x 125 steps  = 1.8 M steps / 2,000/s: 15 min
+#   start-up (~10 s per job) and the tail of each phase                        ~ 15 min
+#   total about 5 h 20 min (--dry-run prints the estimate from the same model; --status the time left from
+#   the measured rate). With population: true (one process per condition, about 1.4x the env steps/s per
+#   core at K=4 as expected for the population learner) the same study takes about 4 h, or target budgets
+#   of 150 k fit in the 6 hours.
+# Why 100 k on the target tasks: 69 target runs must share about 8 M env steps; from scratch on the
+# random-goal task the quickstart's set-up reached 0.34 at 100 k (one seed, calibration of the issue), so
+# every task's baseline is expected off the floor, and transfer has room to show a jump start and speed.
+# Random mass learned more slowly in calibration (0.5-0.93 from 300 k on) and random size with Table 1's
+# range hardly at all; so task 1 uses the paper's text's range, edges from 3.5 cm (size_advanced_text).
+# Switch points are fractions of the budget: the paper's 800 / 1200 / 1800 and 400 + 1200 of 3 M.
+name: small
+description: every comparison of the paper's section 5 at laptop scale, 3 seeds
+seeds: [0, 1, 2]
+population: true           # one process per condition trains its 3 seeds (population=3); false: a run per seed
+# Seed K of a fine-tuning condition starts from seed K of its pre-training run: each seed then replicates
+# the whole pipeline (pre-training and fine-tuning), so a lucky or unlucky source agent cannot decide a
+# verdict alone and the intervals carry the pre-training's spread. Costs 2 more runs per pre-training.
+source_seed: same
+launcher: local            # hydra/launcher=local (joblib); slurm for a cluster
+launch: runs               # one launcher call per run, `jobs` at a time (no idle core at a sweep's tail)
+jobs: 2
+overrides:
+  - task.env.max_target_step=0.03
+  - agent.lr=0.001
+  - agent.lr_final=0.0001
+  - eval.every=10000
+  - eval.episodes=10
+  - torch_threads=1
+pretrain:
+  fixed:                   # within-task source: the paper's preliminary task
+    overrides: [+experiment=small/pretrain_fixed]
+    total_steps: 200000
+  grasp:                   # across-task source: grasping from the push's start (Eqn 3)
+    overrides: [+experiment=small/pretrain_grasp]
+    total_steps: 20000
+tasks:
+  size:                    # task 1, context-aware; the paper's text's range [0.035, 0.095]
+    overrides: [task.stages.advanced=size_advanced_text]
+    total_steps: 100000
+  goal:                    # task 2, context-aware
+    total_steps: 100000
+  mass:                    # task 3, the mass hidden from the agent
+    total_steps: 100000
+conditions:
+  scratch:                 # the baseline (Figs 5-13)
+    overrides: [+experiment=small/baseline]
+  whole:                   # whole-model fine-tuning (Figs 5-7)
+    overrides: [+experiment=small/finetune, transfer=whole]
+    source: fixed
+  policy:                  # policy-only fine-tuning (Figs 5-7)
+    overrides: [+experiment=small/finetune, transfer=policy]
+    source: fixed
+  across_whole:            # across-task fine-tuning from grasping (Fig 8)
+    overrides: [+experiment=small/finetune, transfer=whole]
+    source: grasp
+    tasks: [goal]
+  across_policy:
+    overrides: [+experiment=small/finetune, transfer=policy]
+    source: grasp
+    tasks: [goal]
+  two_stage_early:         # 2-stage curricula at the paper's 800 / 1200 / 1800 of 3 M (Figs 10, 12a, 13a)
+    overrides: [+experiment=small/curriculum]
+    switch_at: [0.27]
+  two_stage_middle:
+    overrides: [+experiment=small/curriculum]
+    switch_at: [0.4]
+  two_stage_late:
+    overrides: [+experiment=small/curriculum]
+    switch_at: [0.6]
+  three_stage:             # preliminary, intermediate, advanced at 400 and 1200 of 3 M (Figs 9, 12, 13)
+    overrides: [+experiment=small/curriculum, curriculum=three_stage]
+    switch_at: [0.13, 0.4]
+evaluation:                # python -m trifinger_mj.evaluate RUN --splits in,ood --episodes 100 --seed 20000
+  episodes: 100
+  seed: 20000              # held out: the evaluations during training use seeds from 10000
+results:
+  bin_episodes: 4          # 800 episodes of a 100 k run -> 200 rows of curve.csv
+  max_rows: 250
+report:
+  name: study              # docs/study.md, docs/images/study_*.png
+  baseline: scratch
+  window: 20               # episodes in the rolling mean
+  threshold_of_baseline: 0.8   # time to threshold: to 0.8 x the baseline's final (at least threshold_floor)
+  threshold_floor: 0.1
+  margin: 0.1              # fractional success within which "no gain", "matches", "not worse" hold
+  steps_margin: 0.1        # the same for time to threshold, as a fraction of the budget
+  early_fraction: 0.3      # "helps early": the curve's mean over the first 30 % of the budget
+rate:                      # assumed until runs of this study have measured it
+  steps_per_s: 230
+  eval_steps_per_s: 1000
+  population_speedup: 1.4
+  startup_s: 10

@@ -1,0 +1,421 @@
+"""The study command (trifinger_mj.study): its plan (order, dependencies, folders, budgets), --dry-run, a full
+tiny study (runs, evaluations, exported results, report), a rerun that skips what is finished, a killed run
+that resumes, bad study files that fail before anything runs, and the report's verdicts on synthetic
+curves whose answer is known."""
+
+from __future__ import annotations
+
+import csv
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from trifinger_mj import analyze, study, study_report
+from trifinger_mj.paths import data_dir
+
+TINY = data_dir("conf") / "study" / "tiny.yaml"
+SMALL = data_dir("conf") / "study" / "small.yaml"
+
+
+def dirs(root: Path) -> list[str]:
+    return ["--runs", str(root / "runs"), "--results", str(root / "results"), "--docs", str(root / "docs")]
+
+
+def variant(tmp_path: Path, name: str, base: Path = TINY, **changes) -> Path:
+    """A copy of a study file with top-level keys replaced."""
+    data = yaml.safe_load(base.read_text())
+    data.update(changes)
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def files_under(root: Path) -> dict[str, float]:
+    return {str(p.relative_to(root)): p.stat().st_mtime for p in root.rglob("*") if p.is_file()}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The plan
+
+
+@pytest.fixture(scope="module")
+def small_plan(tmp_path_factory):
+    root = tmp_path_factory.mktemp("small")
+    return study.build_plan(study.load_study(SMALL), root / "runs", root / "results", root / "docs")
+
+
+def test_small_study_plan_order_dependencies_and_budgets(small_plan):
+    plan, s = small_plan, small_plan.study
+    assert len(s.seeds) >= 3
+    phases = [r.phase for r in plan.runs]
+    assert phases == sorted(phases, key=["pretrain", "target"].index)  # pre-training first
+    pre = {r.key: r for r in plan.phase("pretrain")}
+    assert sorted(pre) == [f"pretrain/{n}/seed={k}" for n in ("fixed", "grasp") for k in s.seeds]
+    target = plan.phase("target")
+    per_task = {t: {r.condition for r in target if r.group == t} for t in s.tasks}
+    base = {"scratch", "whole", "policy", "two_stage_early", "two_stage_middle", "two_stage_late", "three_stage"}
+    assert per_task == {"size": base, "goal": base | {"across_whole", "across_policy"}, "mass": base}
+    for run in target:
+        cond = s.conditions[run.condition]
+        if cond.source:  # seed K fine-tunes from the pre-training run's seed K, by its folder
+            assert run.source is pre[f"pretrain/{cond.source}/seed={run.seed}"]
+            assert str(run.source.run_dir.parent) + "/seed=${seed}" in run.overrides["transfer.source"]
+        else:
+            assert run.source is None and "transfer.source" not in run.overrides
+        # the study-wide overrides reach every run, with the quickstart's interface and schedule
+        quickstart = {"task.env.max_target_step=0.03", "agent.lr=0.001", "agent.lr_final=0.0001"}
+        assert quickstart <= set(run.overrides.values())
+        assert run.total_steps == 100_000 and run.splits == ["in", "ood"]
+    assert all(r.splits == ["in"] for r in pre.values())
+    assert {r.total_steps for r in pre.values() if r.condition == "grasp"} == {20_000}
+    assert {r.total_steps for r in pre.values() if r.condition == "fixed"} == {200_000}
+    switches = {r.condition: r.switches for r in target if r.group == "size"}
+    assert switches["two_stage_early"] == [27_000] and switches["two_stage_middle"] == [40_000]
+    assert switches["two_stage_late"] == [60_000] and switches["three_stage"] == [13_000, 40_000]
+    assert all("size_advanced_text" in " ".join(r.overrides.values()) for r in target if r.group == "size")
+    assert len({r.run_dir for r in plan.runs}) == len(plan.runs)  # one folder per run
+    seeds_of = {}
+    for run in plan.runs:
+        seeds_of.setdefault(run.run_dir.parent, set()).add(run.seed)
+    assert set(map(frozenset, seeds_of.values())) == {frozenset(s.seeds)}  # a condition's seeds share a folder
+
+
+def test_sweeps_are_exact_products(small_plan):
+    """Each -m sweep expands (as Hydra's basic sweeper does) into exactly its runs' overrides."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parser = OverridesParser.create()
+    for phase in ("pretrain", "target"):
+        runs = small_plan.phase(phase)
+        groups = study.sweeps(small_plan, runs)
+        assert sorted(r.key for g in groups for r in g) == sorted(r.key for r in runs)
+        assert len(groups) < len(runs) / 2  # seeds and conditions that differ in one key share a sweep
+        for group in groups:
+            command = small_plan.launch_command(group, 2)
+            task_overrides = [a for a in command[4:] if not a.startswith("hydra")]
+            jobs = BasicSweeper.split_arguments(parser.parse_overrides(task_overrides), None)[0]
+            assert sorted(map(sorted, jobs)) == sorted(sorted(small_plan.run_overrides(r)) for r in group)
+
+
+def test_source_seed_zero_fine_tunes_every_seed_from_seed_zero(tmp_path):
+    path = variant(tmp_path, "zero", source_seed=0)
+    plan = study.build_plan(study.load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    assert [r.key for r in plan.phase("pretrain")] == ["pretrain/fixed/seed=0"]
+    fine = [r for r in plan.runs if r.source is not None]
+    assert len(fine) == 2 and all(r.source.key == "pretrain/fixed/seed=0" for r in fine)
+    assert all(r.overrides["transfer.source"].endswith('/seed=0"') for r in fine)
+
+
+def test_population_pools_every_conditions_seeds(tmp_path):
+    conditions = {**yaml.safe_load(TINY.read_text())["conditions"],
+                  "middle": {"overrides": ["+experiment=small/curriculum"], "switch_at": [0.5]}}
+    path = variant(tmp_path, "pop", population=True, launch="runs", conditions=conditions)
+    plan = study.build_plan(study.load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    units = study.launch_units(plan, plan.runs)
+    assert sorted(sorted(r.key for r in u) for u in units) == sorted([
+        ["pretrain/fixed/seed=0", "pretrain/fixed/seed=1"], ["goal/scratch/seed=0", "goal/scratch/seed=1"],
+        ["goal/middle/seed=0", "goal/middle/seed=1"], ["goal/whole/seed=0", "goal/whole/seed=1"]])
+    for unit in units:  # one process for both seeds: seed=0 population=2; each member resolves its own source
+        command = plan.launch_command(unit, 1)
+        assert "population=2" in command and "seed=0" in command
+    whole = next(u for u in units if u[0].condition == "whole")
+    assert "seed=${seed}" in " ".join(plan.launch_command(whole, 1))
+
+
+def test_dry_run_lists_everything_and_changes_nothing(tmp_path, capsys, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError(f"--dry-run started a process: {args}")
+
+    monkeypatch.setattr(subprocess, "Popen", refuse)
+    monkeypatch.setattr(subprocess, "run", refuse)
+    before = files_under(tmp_path)
+    assert study.main(["--config", str(TINY), *dirs(tmp_path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert files_under(tmp_path) == before and not (tmp_path / "runs").exists()
+    for key in ("pretrain/fixed/seed=0", "pretrain/fixed/seed=1", "goal/scratch/seed=1", "goal/whole/seed=0"):
+        assert key in out
+    assert "blocked until pretrain/fixed/seed=0 finishes" in out
+    assert "-m trifinger_mj.train" in out and "-m trifinger_mj.evaluate" in out and "sweep of 2" in out
+    assert "estimated total wall time" in out
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"tasks": {"sizes": {}}}, "unknown task 'sizes'"),
+    ({"conditions": {"scratch": {"overrides": ["+experiment=small/baseline"]},
+                     "whole": {"overrides": ["transfer=whole"], "source": "grasp"}}},
+     "source 'grasp' is not a pre-training run"),
+    ({"seeds_": [0]}, "unknown key 'seeds_'"),
+    ({"conditions": {"scratch": {"overides": []}}}, "unknown key 'overides'"),
+    ({"overrides": ["agent.lrr=0.1"]}, "agent.lrr"),
+    ({"overrides": ["seed=3"]}, "the study sets seed itself"),
+    ({"overrides": ["agent.lr=1e-3,1e-4"]}, "is a sweep"),
+    ({"overrides": ["agent.lr=-1"]}, "agent.lr"),
+    ({"report": {"baseline": "nothing"}}, "'nothing' is not a condition"),
+])
+def test_bad_study_file_fails_before_anything_runs(tmp_path, capsys, change, message):
+    path = variant(tmp_path, "bad", **change)
+    assert study.main(["--config", str(path), *dirs(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and str(path) in err, err
+    assert not (tmp_path / "runs").exists()
+
+
+# ----------------------------------------------------------------------------------------------------------
+# A whole tiny study
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny")
+    result = subprocess.run([sys.executable, "-m", "trifinger_mj.study", "tiny", *dirs(root)], capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    plan = study.build_plan(study.load_study(TINY), root / "runs", root / "results", root / "docs")
+    return root, plan, result.stdout
+
+
+def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
+    root, plan, out = tiny_study
+    assert len(plan.runs) == 6
+    for run in plan.runs:
+        assert study.run_done(run) and study.eval_state(plan, run) == "done", run.key
+        splits = json.loads((run.run_dir / "eval" / "results.json").read_text())["splits"]
+        assert set(splits) == set(run.splits)
+        exported = root / "results" / run.export_key
+        for name in ("curve.csv", "summary.json", "evaluations.csv", "config.yaml", "eval/results.json"):
+            assert (exported / name).is_file(), exported / name
+        config = yaml.safe_load((exported / "config.yaml").read_text())
+        assert config["config"]["seed"] == run.seed and "trifinger_mj.train" in config["run"]["command"]
+    sizes = sum(p.stat().st_size for p in (root / "results").rglob("*") if p.is_file())
+    assert sizes < 200_000
+    report = (root / "docs" / "study_tiny.md").read_text()
+    assert "| 3 | 2 | Whole-model transfer gives a jump start on task 2." in report
+    assert "not run yet" in report  # e.g. policy-only transfer, which the tiny study does not run
+    assert list((root / "docs" / "images").glob("study_tiny_goal_*.png"))
+    # the order: pre-training sweep, then the target sweeps, then evaluations
+    starts = [line for line in out.splitlines() if " start " in line and "analyze" not in line]
+    assert "pretrain/fixed" in starts[0] and all("evaluate" in s for s in starts[-6:])
+    # the composed plan is cached for --status, and the cache gives the same plan
+    cached = study.build_plan(study.load_study(TINY), root / "runs", root / "results", root / "docs", use_cache=True)
+    assert (root / "runs" / study.PLAN_CACHE).is_file()
+    assert [(r.run_dir, r.overrides, r.total_steps) for r in cached.runs] == \
+        [(r.run_dir, r.overrides, r.total_steps) for r in plan.runs]
+    # analyze reads the exported layout
+    assert analyze.main([str(root / "results" / "goal"), "--baseline", "scratch", "--window", "2",
+                         "--out", str(root / "analysis_check")]) == 0
+
+
+def test_rerun_skips_everything_finished(tiny_study, capsys):
+    root, plan, _ = tiny_study
+    watched = [p for p in [*(root / "runs").rglob("summary.json"), *(root / "runs").rglob("results.json"),
+                           *(root / "runs").rglob("final.pt"), *(root / "results").rglob("*"),
+                           *(root / "docs").rglob("*")] if p.is_file()]
+    before = {p: p.stat().st_mtime_ns for p in watched}
+    assert study.main(["tiny", *dirs(root)]) == 0
+    out = capsys.readouterr().out
+    assert "phase pretrain: nothing to train" in out and "phase target: nothing to train" in out
+    assert "phase evaluate: nothing to evaluate" in out and " start " not in out
+    assert {p: p.stat().st_mtime_ns for p in watched} == before
+
+
+def test_report_only_rebuilds_the_report_from_results_alone(tiny_study, tmp_path):
+    root, _, _ = tiny_study
+    hidden = root / "runs_hidden"
+    (root / "runs").rename(hidden)  # no run folders: the report comes from results/ alone
+    try:
+        assert study.main(["tiny", "--report-only", "--results", str(root / "results"), "--docs", str(tmp_path)]) == 0
+    finally:
+        hidden.rename(root / "runs")
+    rebuilt = (tmp_path / "study_tiny.md").read_text()
+    assert rebuilt == (root / "docs" / "study_tiny.md").read_text()
+    assert sorted(p.name for p in (tmp_path / "images").iterdir()) == \
+        sorted(p.name for p in (root / "docs" / "images").iterdir())
+
+
+def test_a_killed_run_resumes_where_it_stopped(tmp_path):
+    # One longer run, launched one run per call (launch: runs, the default); SIGTERM to the study mid-run.
+    data = yaml.safe_load(TINY.read_text())
+    data.update(launch="runs", pretrain={}, tasks={"goal": {"total_steps": 3000}},
+                conditions={"scratch": {"overrides": ["+experiment=small/baseline"]}})
+    path = tmp_path / "long.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    command = [sys.executable, "-m", "trifinger_mj.study", "--config", str(path), *dirs(tmp_path),
+               "--select", "goal/scratch/seed=0"]
+    plan = study.build_plan(study.load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    run = next(r for r in plan.runs if r.key == "goal/scratch/seed=0")
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 300
+    while not (run.run_dir / "checkpoints" / "latest.pt").exists() and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stdout.read()
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, out
+    assert not study.run_done(run) and study.run_state(run, set()) in ("interrupted", "running")
+    stopped_at = study.last_step(run)
+    assert 0 < stopped_at < 3000
+    time.sleep(0.1)
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert study.run_done(run)
+    assert "resuming" in (run.run_dir / "train.log").read_text()
+    with open(run.run_dir / "episodes.csv", newline="") as f:
+        steps = [int(r["env_step"]) for r in csv.DictReader(f)]
+    assert steps == sorted(set(steps)) and steps[-1] == 3000  # no gap, no duplicated steps
+    other = next(r for r in plan.runs if r.key == "goal/scratch/seed=1")
+    assert not other.run_dir.exists()  # --select left it alone
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Export and the report on known curves
+
+
+def test_exported_curve_gives_analyze_the_same_metrics(tmp_path):
+    rng = np.random.default_rng(0)
+    rows = [{"env_step": str(125 * (k + 1)), "episode": str(k + 1), "stage": str(int(k >= 40)),
+             "return": str(rng.normal()), "length": "125", "fractional_success": str(rng.uniform()),
+             "mean_fractional_success": str(rng.uniform()), "success": str(int(rng.uniform() > 0.5)),
+             "wall_time": str(0.5 * k)} for k in range(160)]
+    bins = study.binned_curve(rows, 4, 250)
+    assert len(bins) == 40 and sum(b["episodes"] for b in bins) == 160
+    assert all(b["env_step"] % 500 == 0 for b in bins)
+    for folder, name in ((tmp_path / "full" / "c" / "seed=0", "episodes.csv"),
+                         (tmp_path / "binned" / "c" / "seed=0", "curve.csv")):
+        folder.mkdir(parents=True)
+        table = rows if name == "episodes.csv" else bins
+        with open(folder / name, "w", newline="") as f:
+            writer = csv.DictWriter(f, list(table[0]))
+            writer.writeheader()
+            writer.writerows(table)
+        (folder / "summary.json").write_text(json.dumps({"curriculum_stages": ["preliminary", "advanced"]}))
+    full, = analyze.find_runs([tmp_path / "full"], "fractional_success")
+    binned, = analyze.find_runs([tmp_path / "binned"], "fractional_success")
+    assert list(binned.steps) == list(full.steps)
+    a, b = (analyze.per_seed_metrics(r, 20, 0.5, False) for r in (full, binned))
+    for key in ("start", "final"):  # windows of whole bins: exact
+        assert a[key] == pytest.approx(b[key], abs=1e-4), key
+    assert a["area"] == pytest.approx(b["area"], abs=0.005)  # the rolling mean inside a bin: close
+
+
+@pytest.mark.parametrize("kind, lo, hi, expected", [
+    ("better", 0.01, 0.2, "agrees"), ("better", -0.2, -0.01, "disagrees"), ("better", -0.1, 0.1, "inconclusive"),
+    ("no_gain", 0.01, 0.2, "disagrees"), ("no_gain", -0.3, 0.05, "agrees"), ("no_gain", -0.1, 0.3, "inconclusive"),
+    ("matches", -0.05, 0.05, "agrees"), ("matches", 0.12, 0.3, "disagrees"), ("matches", -0.2, 0.05, "inconclusive"),
+    ("not_worse", -0.05, 0.2, "agrees"), ("not_worse", -0.4, -0.15, "disagrees"),
+    ("not_worse", -0.2, 0.0, "inconclusive"),
+])
+def test_verdict_rules(kind, lo, hi, expected):
+    assert study_report.verdict(kind, lo, hi, 0.1) == expected
+
+
+def write_synthetic_run(folder: Path, curve, stages=None, evaluation=None, source_steps=0, switches=()):
+    """An exported run: a curve of per-episode values (125-step episodes), in bins of 4 episodes."""
+    folder.mkdir(parents=True, exist_ok=True)
+    stages = stages if stages is not None else [0] * len(curve)
+    rows = [{"env_step": 125 * (k + 1), "stage": stages[k], "fractional_success": v, "mean_fractional_success": v,
+             "success": 0, "return": 0.0, "length": 125, "wall_time": k} for k, v in enumerate(curve)]
+    bins = study.binned_curve([{k: str(v) for k, v in r.items()} for r in rows], 4, 250)
+    with open(folder / "curve.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, study.CURVE_FIELDS)
+        writer.writeheader()
+        writer.writerows(bins)
+    n_stages = max(stages) + 1
+    names = ["preliminary", "intermediate", "advanced"][-n_stages:] if n_stages > 1 else ["advanced"]
+    summary = {"env_steps": 125 * len(curve), "stage_switches": list(switches), "curriculum_stages": names,
+               "transfer": {"mode": "whole" if source_steps else "none", "source_env_steps": source_steps}}
+    (folder / "summary.json").write_text(json.dumps(summary))
+    if evaluation:
+        splits = {s: {"fractional_success_mean": v, "success_mean": 0.0} for s, v in evaluation.items()}
+        (folder / "eval").mkdir(exist_ok=True)
+        (folder / "eval" / "results.json").write_text(json.dumps({"meta": {}, "splits": splits}))
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    """Goal-task results of the small study's conditions, with known differences: whole starts high and ends
+    higher (jump start and asymptote: agrees), policy equals scratch (no gain: agrees), across-task whole
+    equals whole (matches: agrees), the 3-stage curriculum is clearly worse than the 2-stage ones
+    (3-stage better: disagrees), across-task policy-only spreads over seeds as widely as the margin
+    (matches: inconclusive), the switch points overlap in noise. Size and mass: not run."""
+    root = tmp_path_factory.mktemp("synthetic")
+    rng = np.random.default_rng(1)
+    n = 400  # episodes: 50 k env steps
+    ramp = np.linspace(0.0, 0.6, n)
+
+    def noisy(curve, scale=0.02):
+        return np.clip(curve + rng.normal(0, scale, len(curve)), 0, 1)
+
+    runs = {
+        "scratch": lambda: noisy(ramp),
+        "policy": lambda: noisy(ramp),
+        "whole": lambda: noisy(np.linspace(0.5, 0.85, n)),
+        "across_whole": lambda: noisy(np.linspace(0.5, 0.85, n)),
+        "across_policy": lambda: noisy(ramp + offset),  # seeds far apart: no verdict either way
+        "two_stage_early": lambda: noisy(ramp + 0.05, 0.3),
+        "two_stage_middle": lambda: noisy(ramp + 0.05, 0.3),
+        "two_stage_late": lambda: noisy(ramp + 0.05, 0.3),
+        "three_stage": lambda: noisy(ramp * 0.2),
+    }
+    for seed in range(3):
+        offset = [-0.25, 0.0, 0.25][seed]
+        for name, make in runs.items():
+            curve = make()
+            stages = None
+            if name.startswith("two_stage"):
+                stages = [0 if k < 160 else 1 for k in range(n)]
+            elif name == "three_stage":
+                stages = [0 if k < 50 else 1 if k < 160 else 2 for k in range(n)]
+            ood = {"scratch": 0.4, "whole": 0.6, "policy": 0.4}.get(name, 0.4) + rng.normal(0, 0.01)
+            write_synthetic_run(root / "results" / "goal" / name / f"seed={seed}", curve, stages,
+                                {"in": ood + 0.1, "ood": ood},
+                                source_steps={"whole": 200_000, "policy": 200_000, "across_whole": 20_000,
+                                              "across_policy": 20_000}.get(name, 0))
+    return root, study.load_study(SMALL)
+
+
+def test_report_verdicts_on_synthetic_curves(synthetic):
+    root, s = synthetic
+    results = study_report.claim_results(s, root / "results")
+    assert results["3"].verdict == "agrees"  # jump start of whole-model transfer on task 2
+    assert results["5"].verdict == "agrees"  # higher asymptote
+    assert results["7"].verdict == "agrees"  # policy-only: no gain
+    assert results["11"].verdict == "agrees"  # across-task matches within-task
+    assert results["12"].verdict == "inconclusive"  # too spread over seeds to say
+    assert results["20"].verdict == "disagrees"  # 3-stage is worse than 2-stage here
+    assert results["22"].verdict == "agrees"  # fine-tuning generalizes at least as well out of distribution
+    assert results["1"].verdict == "not run yet" and "size" not in results["1"].lines  # task 1 not run
+    noisy = study_report.load_task(s, root / "results", "goal")
+    gain = study_report.compare(noisy, "final", "two_stage_middle", "two_stage_early")
+    assert gain["lo"] < 0 < gain["hi"]  # overlapping noise: such a comparison is inconclusive
+    assert "charged" in " ".join(results["11"].lines)  # charged and uncharged for pre-training steps
+
+
+def test_report_is_written_with_figures_and_rows_for_every_claim(synthetic, tmp_path):
+    root, s = synthetic
+    path = study_report.build_report(s, root / "results", tmp_path)
+    text = path.read_text()
+    assert path.name == "study.md"
+    rows = [line for line in text.splitlines() if line.startswith("| ") and line.split("|")[1].strip().isdigit()]
+    assert len(rows) == len(study_report.CLAIMS)
+    assert sum("not run yet" in r for r in rows) == sum(c.task != "goal" for c in study_report.CLAIMS)
+    for kind in ("finetune", "across", "curriculum", "best", "evaluation"):
+        assert (tmp_path / "images" / f"study_goal_{kind}.png").is_file(), kind
+        assert f"images/study_goal_{kind}.png" in text
+    mtimes = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
+    study_report.build_report(s, root / "results", tmp_path)  # unchanged results: nothing rewritten
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()} == mtimes
+
+
+def test_report_without_results_says_not_run_yet(tmp_path):
+    s = study.load_study(SMALL)
+    path = study_report.build_report(s, tmp_path / "nothing", tmp_path / "docs")
+    text = path.read_text()
+    assert "0 agree, 0 disagree, 0 inconclusive at this scale, 23 not run yet" in text
