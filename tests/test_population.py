@@ -239,3 +239,44 @@ def test_members_must_step_in_lockstep(tmp_path):
     with pytest.raises(ValueError, match=r"member 1 \(seed=1\) differs from member 0 in \['agent.batch_size'\]"):
         train_population(configs, [tmp_path / "a", tmp_path / "b"])
     assert not (tmp_path / "a").exists()
+
+
+def test_a_member_written_into_a_sac_keeps_training_as_in_the_population(tmp_path, monkeypatch):
+    """After copy_member_to (and a checkpoint round trip) the one-agent SAC's next update, through torch's
+    fused Adam, is the population's: its optimizer moments are laid out as its parameters are."""
+    monkeypatch.setattr(torch, "randn_like", lambda t, **kw: torch.zeros_like(t))
+    torch.manual_seed(0)
+    agents = [SAC(5, 2, CPU) for _ in range(2)]
+    population = Population(agents)
+    for n in range(3):
+        population.update(stacked(random_batches(2, seed=n)))
+    population.copy_member_to(1, agents[1])
+    save(tmp_path / "member.pt", agents[1])
+    single = SAC(5, 2, CPU)
+    load(tmp_path / "member.pt", single, RESUME)
+    batches = random_batches(2, seed=10)
+    population.update(stacked(batches))
+    single.update(batches[1])
+    after = SAC(5, 2, CPU)
+    population.copy_member_to(1, after)
+    for a, b in zip([*single.actor.parameters(), *single.critic.parameters()],
+                    [*after.actor.parameters(), *after.critic.parameters()]):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_a_diverged_members_nan_actions_stop_it_alone(tmp_path, monkeypatch):
+    original = Population.act
+    calls = {"n": 0}
+
+    def act(self, obs, deterministic=False):
+        actions = original(self, obs, deterministic)
+        calls["n"] += 1
+        if calls["n"] > 120 and not deterministic:
+            actions[0] = np.nan
+        return actions
+
+    monkeypatch.setattr(Population, "act", act)
+    dirs = [tmp_path / f"seed={s}" for s in (0, 1)]
+    summaries = train_population(member_configs(), dirs)
+    assert summaries[0] is None and summaries[1]["env_steps"] == 300
+    assert "non-finite action at env step 120" in (dirs[0] / "train.log").read_text()

@@ -59,8 +59,12 @@ def max_difference(a: Population, b: Population) -> float:
     return max(float((x.detach().cpu() - y.detach().cpu()).abs().max()) for x, y in pairs)
 
 
-def check_against_cpu(device: str, members: int = 4, updates: int = 5) -> list[str]:
-    lines = []
+TOLERANCE = 1e-3  # max |difference| of any weight after the updates; float32 on both sides
+
+
+def check_against_cpu(device: str, members: int = 4, updates: int = 5) -> tuple[list[str], bool]:
+    """Report lines, and whether every comparison stayed within TOLERANCE."""
+    lines, ok = [], True
     with zero_policy_noise():
         reference = population(members, "cpu")
         on_device = population(members, device)
@@ -71,8 +75,10 @@ def check_against_cpu(device: str, members: int = 4, updates: int = 5) -> list[s
         for n in range(updates):
             reference.update(random_batch(members, 128, torch.device("cpu"), seed=n))
             on_device.update(random_batch(members, 128, on_device.device, seed=n))
+        difference = max_difference(reference, on_device)
+        ok &= difference <= TOLERANCE
         lines.append(f"device update vs CPU update ({members} members, {updates} updates): "
-                     f"max |difference| {max_difference(reference, on_device):.2e}")
+                     f"max |difference| {difference:.2e}")
         if torch.device(device).type == "cuda":
             eager, graphed = population(members, device), population(members, device, cuda_graph=True)
             for n in range(updates + 5):
@@ -80,9 +86,11 @@ def check_against_cpu(device: str, members: int = 4, updates: int = 5) -> list[s
                 eager.update(batch)
                 graphed.update(batch)
             torch.cuda.synchronize()
+            difference = max_difference(eager, graphed)
+            ok &= difference <= TOLERANCE and graphed._graph is not None
             lines.append(f"CUDA graph vs eager ({updates + 5} updates): max |difference| "
-                         f"{max_difference(eager, graphed):.2e}; captured: {graphed._graph is not None}")
-    return lines
+                         f"{difference:.2e}; captured: {graphed._graph is not None}")
+    return lines, ok
 
 
 def _to(agent: SAC, device: str) -> SAC:
@@ -122,7 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     members = [int(k) for k in args.members.split(",")]
     name = torch.cuda.get_device_name() if torch.device(args.device).type == "cuda" else "CPU"
-    lines = [f"device: {args.device} ({name}), torch {torch.__version__}", *check_against_cpu(args.device), "",
+    checks, ok = check_against_cpu(args.device)
+    lines = [f"device: {args.device} ({name}), torch {torch.__version__}", *checks,
+             f"checks: {'passed' if ok else f'FAILED (tolerance {TOLERANCE:g})'}", "",
              "| K | population updates/s | member updates/s |", "|---|---|---|"]
     print("\n".join(lines), flush=True)
     for k in members:
@@ -131,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         print(lines[-1], flush=True)
     if args.out:
         args.out.write_text("\n".join(lines) + "\n")
-    return 0
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ class RunLock:
         file = open(self.path, "a+")
         try:
             fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        except BlockingIOError:  # held by another process (other errors, e.g. no lock support, propagate)
             file.seek(0)
             holder = file.read().strip() or "another process"
             file.close()

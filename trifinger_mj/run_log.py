@@ -52,7 +52,7 @@ class RunLog:
         self.tensorboard = SummaryWriter(str(run_dir / "tb"), purge_step=resume_step + 1 if resume_step else None)
         self.episodes = CsvLog(run_dir / "episodes.csv", EPISODE_FIELDS, keep_until=resume_step)
         self.evaluations = CsvLog(run_dir / "evaluations.csv", EVAL_FIELDS, keep_until=resume_step)
-        self._text_log = open(run_dir / "train.log", "a" if resume_step else "w")
+        self._text_log = open(run_dir / "train.log", "a")  # every attempt's lines, a failed one's too
         self.total_steps = total_steps
         self.quiet = quiet
         self.console_prefix = ""  # e.g. a population member's seed, where several runs share a console
@@ -78,10 +78,10 @@ class RunLog:
             writer.add_summary(summary)
         self.scalars(step, metrics)
 
-    def message(self, text: str) -> None:
+    def message(self, text: str, console: bool = True) -> None:
         self._text_log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {text}\n")
         self._text_log.flush()
-        if not self.quiet:
+        if console and not self.quiet:
             print(f"{self.console_prefix}{text}", file=sys.stderr, flush=True)
 
     def progress(self, step: int, stage: str, recent_return: float, recent_success: float) -> float:

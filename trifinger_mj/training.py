@@ -97,10 +97,7 @@ class Run:
         """
         if not (self.final.exists() and self.summary_path.exists()):
             return None
-        changed = changed_settings(read_extra(self.final)["config"], config_to_dict(self.config))
-        if changed:  # e.g. fine-tuning from another source into the same folder: not the run asked for
-            raise RunSettingsError(f"{self.run_dir} holds a finished run with other settings ({', '.join(changed)}); "
-                             "train into another out_dir")
+        self.check_finished_settings()
         summary = json.loads(self.summary_path.read_text())
         if summary["env_steps"] >= self.config.total_steps:
             if not self.config.quiet:
@@ -111,6 +108,15 @@ class Run:
         self.summary_path.unlink()  # extended: unfinished until it reaches the new total_steps
         self.final.unlink()
         return None
+
+    def check_finished_settings(self) -> None:
+        """A finished run in this folder must have been trained with these settings (runtime ones aside)."""
+        if not self.final.exists():
+            return
+        changed = changed_settings(read_extra(self.final)["config"], config_to_dict(self.config))
+        if changed:  # e.g. fine-tuning from another source into the same folder: not the run asked for
+            raise RunSettingsError(f"{self.run_dir} holds a finished run with other settings ({', '.join(changed)}); "
+                                   "train into another out_dir")
 
     def start(self) -> None:
         """Build env, agent and buffer, then resume from `latest.pt` or start fresh (with transfer)."""
@@ -126,7 +132,8 @@ class Run:
                                    self.agent.device, cfg.timeout_as_terminal, seed=config.seed)
         self.progress = Progress(warmup_until=cfg.learning_starts)
         self.env.reset(seed=config.seed)
-        self.env.action_space.seed(config.seed)  # the warm-up actions' stream
+        # The warm-up actions' stream, apart from the env's (the same seed would give the same numbers).
+        self.env.action_space.seed(int(np.random.SeedSequence([config.seed, 1]).generate_state(1)[0]))
 
         notes = []
         if self.latest.exists():
@@ -200,6 +207,8 @@ class Run:
 
     def collect(self, action: np.ndarray) -> bool:
         """One env step into the replay buffer; True when the episode ended."""
+        if not np.isfinite(action).all():  # a diverged policy: its weights went non-finite in an update
+            raise TrainingError(f"non-finite action at env step {self.progress.env_steps:,}: the policy diverged")
         try:
             next_obs, reward, terminated, truncated, info = self.env.step(action)
         except PhysicsError as err:
@@ -213,12 +222,16 @@ class Run:
         self._last_info = info
         return terminated or truncated
 
+    def ready_to_learn(self) -> bool:
+        """Past the warm-up, with a batch's worth of transitions."""
+        return self.progress.env_steps >= self.progress.warmup_until and len(self.buffer) >= self.config.agent.batch_size
+
     def due_updates(self) -> int:
         """How many gradient updates this env step earns (SACConfig.updates_per_step); 0 in the warm-up."""
-        cfg, progress = self.config.agent, self.progress
-        if progress.env_steps < progress.warmup_until or len(self.buffer) < cfg.batch_size:
+        if not self.ready_to_learn():
             return 0
-        progress.update_credit += cfg.updates_per_step
+        progress = self.progress
+        progress.update_credit += self.config.agent.updates_per_step
         return int(progress.update_credit)
 
     def spend_updates(self, n: int) -> None:
@@ -250,11 +263,11 @@ class Run:
 
     # --- the end of an episode -----------------------------------------------------------------------
 
-    def end_episode(self, stop_signal: Sequence[int] = ()) -> None:
+    def end_episode(self, stop_signal: Sequence[int] = ()) -> bool:
         """Log the episode, move the curriculum, evaluate and checkpoint when due, then reset the env.
 
-        On a stop signal it checkpoints and exits with EXIT_CODE_PREEMPTED (a population's loop stops its
-        members one by one, so it passes no signal here and exits itself).
+        On a stop signal it checkpoints instead of resetting and returns True: the caller then exits with
+        EXIT_CODE_PREEMPTED.
         """
         progress, info = self.progress, self._last_info
         step = progress.env_steps
@@ -285,8 +298,9 @@ class Run:
         if stop_signal:
             self.log.message(f"stopped by signal {stop_signal[0]} at env step {step:,}; checkpoint {self.latest}; "
                              "rerun the same command to resume")
-            raise SystemExit(EXIT_CODE_PREEMPTED)
+            return True
         self.obs, _ = self.env.reset()
+        return False
 
     def evaluate(self) -> dict[str, float]:
         """The deterministic policy on the target stage's evaluation episodes; keeps the best agent."""
@@ -333,13 +347,15 @@ class Run:
         final_eval = self.last_eval if self.last_eval and progress.last_eval == progress.env_steps else self.evaluate()
         progress.wall_time = time.monotonic() - self.started
         self.save_checkpoint(self.latest)
-        self.save_checkpoint(self.final)
+        self.save_checkpoint(self.final, resume_point=False)  # the same state: replay.pt is written once
         summary = {"env_steps": progress.env_steps, "episodes": progress.episodes, "updates": self.agent.num_updates,
                    "wall_time_s": progress.wall_time, "stage_switches": self.curriculum.switches,
                    "curriculum_stages": list(self.config.curriculum.stages),
                    "transfer": self.transfer_info, "final_eval": final_eval,
                    "best_eval": {"env_step": progress.best_eval_step, "fractional_success_mean": progress.best_eval}}
-        self.summary_path.write_text(json.dumps(summary, indent=2))
+        tmp = self.summary_path.with_suffix(".json.tmp")  # a kill mid-write must not leave half a summary
+        tmp.write_text(json.dumps(summary, indent=2))
+        tmp.replace(self.summary_path)
         self.log.final(progress.env_steps, self._hparams(), {f"final/{k}": v for k, v in final_eval.items() if k != "episodes"})
         self.log.message(f"finished {progress.env_steps:,} env steps in {progress.wall_time / 60:.1f} min: final "
                          f"evaluation {final_eval['fractional_success_mean']:.3f} fractional success, success rate "
@@ -398,9 +414,12 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
                         run.spend_updates(updates)
                     if run.log_due():
                         run.log_progress(agent.metrics())
-                    if episode_ended:
-                        run.end_episode(stop)
+                    if episode_ended and run.end_episode(stop):
+                        raise SystemExit(EXIT_CODE_PREEMPTED)
                 return run.finish()
+        except TrainingError as err:
+            run.log.message(f"training stopped: {err}", console=False)  # train.py says it on the console
+            raise
         finally:
             run.close()
 
@@ -423,6 +442,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[str | Pa
     with contextlib.ExitStack() as held:
         for run in runs:
             held.enter_context(RunLock(run.run_dir))
+        for run in runs:  # all before any: a misfit member must leave every folder as it was
+            run.check_finished_settings()
         todo = []
         for k, run in enumerate(runs):
             summaries[k] = run.finished_summary()
@@ -473,54 +494,58 @@ def _population_loop(runs: list[Run], population: Population) -> None:
     schedule = any(r.config.agent.lr_final is not None for r in runs)
     batch = _empty_batch(len(runs), runs[0].agent, batch_size)
     active = list(range(len(runs)))  # members still collecting; the others' updates are computed, unused
+    preempted: list[int] = []
 
-    def stop_member(k: int, err: TrainingError) -> None:
-        runs[k].stopped = str(err)
-        runs[k].log.message(f"member seed={runs[k].config.seed} stopped: {err}; its last good checkpoint is in "
-                            f"{runs[k].checkpoints}; the other members go on")
-        active.remove(k)
+    def guarded(k: int, step: Callable[[], Any]) -> Any:
+        """Run one member's step; a failure stops that member only, with its last good checkpoint."""
+        try:
+            return step()
+        except (TrainingError, PhysicsError, ValueError) as err:  # ValueError: e.g. a diverged policy's NaN action
+            runs[k].stopped = str(err)
+            runs[k].log.message(f"member seed={runs[k].config.seed} stopped: {err}; its last good checkpoint is in "
+                                f"{runs[k].checkpoints}; the other members go on")
+            active.remove(k)
+            return None
 
+    def leave_if_done(k: int) -> None:
+        if k in active and runs[k].done:
+            guarded(k, runs[k].finish)
+            if k in active:
+                active.remove(k)
+
+    for k in list(active):  # resumed at the end already (e.g. killed while finishing)
+        leave_if_done(k)
     with stop_signals() as stop:
         while active:
             actions = population.act(np.stack([run.obs for run in runs]))
             ended = []
             for k in list(active):
                 warmup = runs[k].warmup_action()
-                try:
-                    if runs[k].collect(actions[k] if warmup is None else warmup):
-                        ended.append(k)
-                except TrainingError as err:
-                    stop_member(k, err)
+                if guarded(k, lambda: runs[k].collect(actions[k] if warmup is None else warmup)):
+                    ended.append(k)
             # In lockstep the members earn the same updates; one still refilling its buffer holds all back.
-            updates = min([runs[k].due_updates() for k in active], default=0)
-            if updates:
-                if schedule:
-                    population.set_learning_rates([run.learning_rate() for run in runs])
-                for _ in range(updates):
-                    for k, run in enumerate(runs):
-                        run.buffer.sample_into(batch, k)
-                    population.update(batch)
-                for k in active:
-                    runs[k].spend_updates(updates)
+            if active and all(runs[k].ready_to_learn() for k in active):
+                updates = min(runs[k].due_updates() for k in active)
+                if updates:
+                    if schedule:
+                        population.set_learning_rates([run.learning_rate() for run in runs])
+                    for _ in range(updates):
+                        for k, run in enumerate(runs):
+                            if len(run.buffer):  # a member stopped on its first step has nothing to sample
+                                run.buffer.sample_into(batch, k)
+                        population.update(batch)
+                    for k in active:
+                        runs[k].spend_updates(updates)
             logging = [k for k in active if runs[k].log_due()]
             if logging:
                 metrics = population.metrics()
                 for k in logging:
-                    try:
-                        runs[k].log_progress(metrics[k])
-                    except TrainingError as err:
-                        stop_member(k, err)
+                    guarded(k, lambda: runs[k].log_progress(metrics[k]))
             for k in ended:
-                if k not in active:
-                    continue
-                runs[k].end_episode()
-                if stop:  # checkpoint each member at its episode's end, then leave
-                    runs[k].save_checkpoint(runs[k].latest)
-                    runs[k].log.message(f"stopped by signal {stop[0]} at env step {runs[k].progress.env_steps:,}; "
-                                        "rerun the same command to resume")
+                if k in active and guarded(k, lambda: runs[k].end_episode(stop)):
+                    preempted.append(k)  # checkpointed at its episode's end
                     active.remove(k)
-            if stop and not active:
-                raise SystemExit(EXIT_CODE_PREEMPTED)
-            for k in [k for k in active if runs[k].done]:
-                runs[k].finish()
-                active.remove(k)
+            for k in list(active):
+                leave_if_done(k)
+    if preempted:
+        raise SystemExit(EXIT_CODE_PREEMPTED)

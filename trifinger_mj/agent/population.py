@@ -145,8 +145,10 @@ class StackedAdam:
             optimizer.state.clear()
             return
         for p, exp_avg, exp_avg_sq, view in zip(member_params, self.exp_avgs, self.exp_avg_sqs, views):
+            # Contiguous, as the parameter is: torch's fused Adam pairs moments and weights by memory order.
             optimizer.state[p] = {"step": torch.tensor(steps, dtype=torch.float32, device=p.device),
-                                  "exp_avg": view(exp_avg, k).clone(), "exp_avg_sq": view(exp_avg_sq, k).clone()}
+                                  "exp_avg": view(exp_avg, k).contiguous().clone(),
+                                  "exp_avg_sq": view(exp_avg_sq, k).contiguous().clone()}
 
 
 class Population(GraphedUpdates):
