@@ -83,9 +83,8 @@ def test_members_explore_independently_and_keep_their_own_weights():
     assert not np.allclose(actions[0], actions[1])
 
 
-def test_a_member_resumed_from_its_checkpoint_continues_where_it_was(tmp_path):
-    """A member written into a SAC, saved and loaded whole into a fresh population member, has the same
-    weights, optimizer moments and step counts: checkpoints of members are single-agent checkpoints."""
+def member_round_trip(tmp_path) -> tuple[Population, SAC]:
+    """A population of two after three updates, and its member 1 saved and loaded whole into a fresh SAC."""
     torch.manual_seed(0)
     agents = [SAC(5, 2, CPU) for _ in range(2)]
     population = Population(agents)
@@ -93,8 +92,15 @@ def test_a_member_resumed_from_its_checkpoint_continues_where_it_was(tmp_path):
         population.update(stacked(random_batches(2, seed=n)))
     population.copy_member_to(1, agents[1])
     save(tmp_path / "member.pt", agents[1])
-    fresh = SAC(5, 2, CPU)
-    load(tmp_path / "member.pt", fresh, RESUME)
+    loaded = SAC(5, 2, CPU)
+    load(tmp_path / "member.pt", loaded, RESUME)
+    return population, loaded
+
+
+def test_a_member_resumed_from_its_checkpoint_continues_where_it_was(tmp_path):
+    """A member written into a SAC, saved and loaded whole into a fresh population member, has the same
+    weights, optimizer moments and step counts: checkpoints of members are single-agent checkpoints."""
+    population, fresh = member_round_trip(tmp_path)
     other = Population([SAC(5, 2, CPU), fresh])
     for a, b in zip(population.critic_optimizer.exp_avg_sqs, other.critic_optimizer.exp_avg_sqs):
         torch.testing.assert_close(a[2:4], b[2:4])
@@ -245,15 +251,7 @@ def test_a_member_written_into_a_sac_keeps_training_as_in_the_population(tmp_pat
     """After copy_member_to (and a checkpoint round trip) the one-agent SAC's next update, through torch's
     fused Adam, is the population's: its optimizer moments are laid out as its parameters are."""
     monkeypatch.setattr(torch, "randn_like", lambda t, **kw: torch.zeros_like(t))
-    torch.manual_seed(0)
-    agents = [SAC(5, 2, CPU) for _ in range(2)]
-    population = Population(agents)
-    for n in range(3):
-        population.update(stacked(random_batches(2, seed=n)))
-    population.copy_member_to(1, agents[1])
-    save(tmp_path / "member.pt", agents[1])
-    single = SAC(5, 2, CPU)
-    load(tmp_path / "member.pt", single, RESUME)
+    population, single = member_round_trip(tmp_path)
     batches = random_batches(2, seed=10)
     population.update(stacked(batches))
     single.update(batches[1])
