@@ -102,7 +102,9 @@ def test_sweeps_are_exact_products(small_plan):
             command = small_plan.launch_command(group, 2)
             task_overrides = [a for a in command[4:] if not a.startswith("hydra")]
             jobs = BasicSweeper.split_arguments(parser.parse_overrides(task_overrides), None)[0]
-            assert sorted(map(sorted, jobs)) == sorted(sorted(small_plan.run_overrides(r)) for r in group)
+            # A population's seeds share one job (seed=0 population=3): the expected jobs are the distinct ones.
+            expected = {tuple(sorted(small_plan.run_overrides(r))) for r in group}
+            assert sorted(map(sorted, jobs)) == sorted(map(list, expected)) and len(jobs) == len(expected)
 
 
 def test_source_seed_zero_fine_tunes_every_seed_from_seed_zero(tmp_path):
