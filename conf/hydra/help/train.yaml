@@ -15,7 +15,7 @@ footer: |
 template: |
   ${hydra.help.header}
   == Examples ==
-    python -m trifinger_mj.train                          the defaults: the fixed push, 8-14 minutes
+    python -m trifinger_mj.train                          the defaults: the fixed push, 9-14 minutes
     python -m trifinger_mj.train +experiment=quickstart   the same set-up for 800 k steps, about an hour
     python -m trifinger_mj.train +experiment=small/baseline task=size      task 1 from scratch, CPU scale
     python -m trifinger_mj.train +experiment=small/pretrain_fixed          pre-training for fine-tuning
