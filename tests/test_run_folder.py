@@ -17,7 +17,7 @@ from trifinger_mj.run_lock import RunFolderBusy, RunLock
 from trifinger_mj.training import train
 
 from test_train_cli import TINY, run_cli
-from test_training import _tensorboard_steps, read_csv, tiny_config
+from test_training import _tensorboard_steps, crash_at, read_csv, tiny_config
 
 HOLD_LOCK = "import sys, time; from trifinger_mj.run_lock import RunLock\nwith RunLock(sys.argv[1]):\n" \
             "    print('locked', flush=True); time.sleep(60)"
@@ -114,19 +114,7 @@ def test_population_setting_trains_one_folder_per_seed(tmp_path):
 
 
 def test_a_run_killed_before_its_first_checkpoint_leaves_no_duplicate_points(tmp_path, monkeypatch):
-    from trifinger_mj.run_log import RunLog
-
-    original = RunLog.progress
-
-    def crash(self, current, *args):
-        if current == 50:
-            raise RuntimeError("killed")
-        return original(self, current, *args)
-
-    monkeypatch.setattr(RunLog, "progress", crash)
-    with pytest.raises(RuntimeError, match="killed"):
-        train(tiny_config(), tmp_path)
-    monkeypatch.undo()
+    crash_at(monkeypatch, 50, tiny_config(), tmp_path)
     time.sleep(1.1)  # event files are ordered by their creation second (see test_training)
     train(tiny_config(), tmp_path)
     steps = _tensorboard_steps(tmp_path, "train/critic_loss")

@@ -110,19 +110,24 @@ def test_sigterm_checkpoints_and_rerun_resumes_the_same_curve(tmp_path, monkeypa
     assert evals == [r["env_step"] for r in read_csv(tmp_path / "straight" / "evaluations.csv")]
 
 
-def test_a_crash_resumes_from_the_last_checkpoint_and_keeps_its_tensorboard_points(tmp_path, monkeypatch):
-    config = tiny_config(eval=EvalConfig(every=100, episodes=1))  # evaluated where checkpointed
+def crash_at(monkeypatch, step, config, run_dir):
+    """Train until the progress line for `step`, then crash as a killed process would (no checkpoint)."""
     original = RunLog.progress
 
     def crash(self, current, *args):
-        if current == 150:
+        if current == step:
             raise RuntimeError("killed")
         return original(self, current, *args)
 
     monkeypatch.setattr(RunLog, "progress", crash)
     with pytest.raises(RuntimeError, match="killed"):
-        train(config, tmp_path)
+        train(config, run_dir)
     monkeypatch.undo()
+
+
+def test_a_crash_resumes_from_the_last_checkpoint_and_keeps_its_tensorboard_points(tmp_path, monkeypatch):
+    config = tiny_config(eval=EvalConfig(every=100, episodes=1))  # evaluated where checkpointed
+    crash_at(monkeypatch, 150, config, tmp_path)
     # TensorBoard reads event files in name order, and a name starts with its creation time in seconds; two
     # writers in one process within a second (only a test makes those) would sort by a counter instead.
     time.sleep(1.1)
