@@ -3,7 +3,6 @@ per folder, the same folder for a run and its sweep, extension in place, TensorB
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys

@@ -1,9 +1,10 @@
 """What `python -m trifinger_mj.train` checks before it trains: a bad config exits with status 2 and one line
 naming the value and what is allowed, and leaves no run folder behind.
 
-Hydra makes a job's folder (and writes .hydra/ and train.log into it) before the task function runs, so the
-checks run before that, in a Hydra callback (conf/config.yaml, hydra.callbacks): at the start of a run, and
-at the start of a sweep for every one of its jobs. train.main checks again inside the job (a launcher may run
+Hydra makes a job's folder (and writes .hydra/ into it, and an empty train.log where its own job logging is
+switched back on) before the task function runs, so the checks run before that, in a Hydra callback
+(conf/config.yaml, hydra.callbacks): at the start of a run, and at the start of a sweep for every one of its
+jobs. train.main checks again inside the job (a launcher may run
 it elsewhere) and removes the job's folder if Hydra has only just made it.
 """
 
