@@ -191,3 +191,24 @@ def test_extra_must_be_plain_data(tmp_path):
     with pytest.raises(TypeError, match=r"extra\['config'\] holds a numpy.float64"):
         save(tmp_path / "ckpt.pt", agent, extra={"config": np.float64(0.5)})
     assert not list(tmp_path.iterdir())
+
+
+def test_save_parts_keeps_what_a_transfer_loads_and_nothing_a_resume_needs(tmp_path):
+    from trifinger_mj.agent.checkpoint import read_extra, save_parts
+
+    agent, _ = trained_agent()
+    save(tmp_path / "full.pt", agent, counters={"env_steps": 99}, extra={"run": "a"})
+    save_parts(tmp_path / "full.pt", tmp_path / "transfer.pt")
+    assert (tmp_path / "transfer.pt").stat().st_size < 0.7 * (tmp_path / "full.pt").stat().st_size
+    assert read_extra(tmp_path / "transfer.pt") == {"run": "a"}
+    fresh = SAC(56, 9, CONFIG)
+    loaded = load(tmp_path / "transfer.pt", fresh, WHOLE_MODEL)
+    assert loaded.counters == {"updates": 3, "env_steps": 99}
+    assert_same(snapshot(fresh), snapshot(agent))
+    before = snapshot(fresh)
+    with pytest.raises(ValueError, match="has no part"):  # a resume needs the optimizers: refused, untouched
+        load(tmp_path / "transfer.pt", fresh, RESUME)
+    assert_same(snapshot(fresh), before)
+    with pytest.raises(ValueError, match="has no part"):  # and a stripped file cannot be stripped further up
+        save_parts(tmp_path / "transfer.pt", tmp_path / "again.pt", RESUME)
+    assert not (tmp_path / "again.pt").exists()

@@ -12,12 +12,14 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import yaml
 
 from trifinger_mj import analyze, study, study_report
+from trifinger_mj.agent import SAC, WHOLE_MODEL, SACConfig, load
 from trifinger_mj.paths import data_dir
 
 TINY = data_dir("conf") / "study" / "tiny.yaml"
@@ -72,13 +74,13 @@ def test_small_study_plan_order_dependencies_and_budgets(small_plan):
         # the study-wide overrides reach every run, with the quickstart's interface and schedule
         quickstart = {"task.env.max_target_step=0.03", "agent.lr=0.001", "agent.lr_final=0.0001"}
         assert quickstart <= set(run.overrides.values())
-        assert run.total_steps == 100_000 and run.splits == ["in", "ood"]
+        assert run.total_steps == 150_000 and run.splits == ["in", "ood"]
     assert all(r.splits == ["in"] for r in pre.values())
     assert {r.total_steps for r in pre.values() if r.condition == "grasp"} == {20_000}
     assert {r.total_steps for r in pre.values() if r.condition == "fixed"} == {200_000}
     switches = {r.condition: r.switches for r in target if r.group == "size"}
-    assert switches["two_stage_early"] == [27_000] and switches["two_stage_middle"] == [40_000]
-    assert switches["two_stage_late"] == [60_000] and switches["three_stage"] == [13_000, 40_000]
+    assert switches["two_stage_early"] == [40_500] and switches["two_stage_middle"] == [60_000]
+    assert switches["two_stage_late"] == [90_000] and switches["three_stage"] == [19_500, 60_000]
     assert all("size_advanced_text" in " ".join(r.overrides.values()) for r in target if r.group == "size")
     assert len({r.run_dir for r in plan.runs}) == len(plan.runs)  # one folder per run
     seeds_of = {}
@@ -196,7 +198,13 @@ def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
             assert (exported / name).is_file(), exported / name
         config = yaml.safe_load((exported / "config.yaml").read_text())
         assert config["config"]["seed"] == run.seed and "trifinger_mj.train" in config["run"]["command"]
-    sizes = sum(p.stat().st_size for p in (root / "results").rglob("*") if p.is_file())
+        # a pre-training run's networks are exported as a transfer source that works without runs/
+        assert (exported / study.TRANSFER_CHECKPOINT).is_file() == (run.phase == "pretrain")
+        if run.phase == "pretrain":
+            agent = SAC(56, 9, SACConfig(device="cpu", hidden_sizes=(32, 32)))
+            loaded = load(exported / study.TRANSFER_CHECKPOINT, agent, WHOLE_MODEL)
+            assert loaded.counters["env_steps"] == run.total_steps
+    sizes = sum(p.stat().st_size for p in (root / "results").rglob("*") if p.is_file() and p.suffix != ".pt")
     assert sizes < 200_000
     report = (root / "docs" / "study_tiny.md").read_text()
     assert "| 3 | 2 | Whole-model transfer gives a jump start on task 2." in report
@@ -274,6 +282,41 @@ def test_a_killed_run_resumes_where_it_stopped(tmp_path):
     assert steps == sorted(set(steps)) and steps[-1] == 3000  # no gap, no duplicated steps
     other = next(r for r in plan.runs if r.key == "goal/scratch/seed=1")
     assert not other.run_dir.exists()  # --select left it alone
+
+
+def test_runner_starts_each_job_once_its_dependency_is_done_and_skips_what_waits_on_a_failure(tmp_path, capsys):
+    # Two lanes: "tune" waits on "pre" while "other", which needs nothing, takes the free lane at once;
+    # "after_bad" waits on "bad", which fails, so it never starts and the runner still returns. A job is
+    # done when it has written its marker file, as a run is when it has written its final checkpoint.
+    runner = study.Runner(SimpleNamespace(runs_dir=tmp_path), tmp_path / "lock")
+
+    def job(name: str, code: int = 0) -> tuple[str, list[str], Path]:
+        script = f"import pathlib, time; time.sleep(0.5); pathlib.Path({str(tmp_path / name)!r}).touch()"
+        if code:
+            script = f"raise SystemExit({code})"
+        return name, [sys.executable, "-c", script], tmp_path / f"{name}.log"
+
+    needs = {"tune": "pre", "after_bad": "bad"}
+    results = runner.run([job("pre"), job("tune"), job("other"), job("bad", 3), job("after_bad")], 2,
+                         describe=lambda name: name,
+                         ready=lambda name: name not in needs or (tmp_path / needs[name]).exists())
+    events = [line.split()[1:3] for line in capsys.readouterr().out.splitlines()]
+    starts = [name for word, name in events if word == "start"]
+    assert starts[:2] == ["pre", "other"]  # "other" does not queue behind the waiting "tune"
+    assert events.index(["start", "tune"]) > events.index(["done", "pre"])
+    assert {name: code for name, (code, _) in results.items()} == {"pre": 0, "tune": 0, "other": 0, "bad": 3}
+    assert "after_bad" not in starts
+
+
+def test_a_run_finished_at_a_smaller_budget_is_not_done(tmp_path):
+    run = study.RunSpec("goal/scratch/seed=0", "target", "goal", "scratch", 0, {}, run_dir=tmp_path,
+                        total_steps=150_000)
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "final.pt").write_bytes(b"")
+    (tmp_path / "summary.json").write_text(json.dumps({"env_steps": 100_000}))
+    assert not study.run_done(run)  # the study extends it to its budget
+    (tmp_path / "summary.json").write_text(json.dumps({"env_steps": 150_000}))
+    assert study.run_done(run)
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -32,7 +32,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import yaml
 
@@ -644,7 +644,13 @@ def select(plan: Plan, pattern: str | None) -> list[RunSpec]:
 
 
 def run_done(run: RunSpec) -> bool:
-    return (run.run_dir / "summary.json").is_file() and (run.run_dir / "checkpoints" / "final.pt").is_file()
+    """Finished at the study's budget: a run finished at a smaller one is extended when the study reruns."""
+    if not (run.run_dir / "checkpoints" / "final.pt").is_file():
+        return False
+    try:
+        return json.loads((run.run_dir / "summary.json").read_text()).get("env_steps", 0) >= run.total_steps
+    except (OSError, ValueError):
+        return False
 
 
 def last_step(run: RunSpec) -> int:
@@ -982,14 +988,20 @@ class Runner:
             except ProcessLookupError:
                 pass
 
-    def run(self, jobs: list[tuple[str, list[str], Path]], lanes: int, describe) -> dict[str, tuple[int, float]]:
-        """Run (name, command, log) jobs; returns name -> (exit code, seconds)."""
+    def run(self, jobs: list[tuple[str, list[str], Path]], lanes: int, describe,
+            ready: Callable[[str], bool] = lambda name: True) -> dict[str, tuple[int, float]]:
+        """Run (name, command, log) jobs, each once `ready(name)` holds (the first ready one in the queue takes
+        a free lane); returns name -> (exit code, seconds). Jobs that never became ready have no result."""
         queue, results, started = list(jobs), {}, {}
         logs = {}
         try:
             while queue or self.running:
-                while queue and len(self.running) < lanes and not self.stopping:
-                    name, command, log = queue.pop(0)
+                while len(self.running) < lanes and not self.stopping:
+                    waiting = [job for job in queue if ready(job[0])]
+                    if not waiting:
+                        break
+                    queue.remove(waiting[0])
+                    name, command, log = waiting[0]
                     log.parent.mkdir(parents=True, exist_ok=True)
                     logs[name] = open(log, "a")
                     logs[name].write(f"$ {shlex.join(command)}\n")
@@ -1015,6 +1027,8 @@ class Runner:
                     print(f"{time.strftime('%H:%M:%S')} {status} {describe(name)} in {duration(seconds)}", flush=True)
                 if self.stopping and not self.running:
                     break
+                if not self.running and not any(ready(job[0]) for job in queue):
+                    break  # what is left waits on jobs that failed
         finally:
             for handle in logs.values():
                 handle.close()
@@ -1025,19 +1039,23 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.=-]+", "_", name)
 
 
-def run_training_phase(plan: Plan, runner: Runner, phase: str, runs: list[RunSpec]) -> list[str]:
-    """Train the phase's unfinished runs whose sources have finished; returns problems (failed or blocked runs)."""
+def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs: list[RunSpec]) -> list[str]:
+    """Train the unfinished runs of `phases`, each once its source has finished (with launch: runs, a
+    fine-tuning job starts as soon as its pre-training has, while the other lanes train what needs none);
+    returns problems (failed or blocked runs)."""
     study = plan.study
     todo, problems = [], []
     for run in runs:
-        if run.phase != phase or run_done(run):
+        if run.phase not in phases or run_done(run):
             continue
-        if run.source is not None and not run_done(run.source):
+        if run.source is not None and not run_done(run.source) and run.source not in todo:
             problems.append(f"{run.key}: not started, its source {run.source.key} has not finished")
             continue
         todo.append(run)
+    phase = "+".join(phases)
     if not todo:
-        print(f"phase {phase}: nothing to train")
+        for name in phases:
+            print(f"phase {name}: nothing to train")
         return problems
     rates = measure_rates(plan)
     log_dir = plan.runs_dir / "logs" / phase
@@ -1046,7 +1064,8 @@ def run_training_phase(plan: Plan, runner: Runner, phase: str, runs: list[RunSpe
         lanes, n_jobs = (len(batches) if plan.concurrent_sweeps else 1), study.jobs
     else:
         units = launch_units(plan, todo)
-        units.sort(key=lambda u: -train_seconds(plan, u[0], rates, sum(r.total_steps - last_step(r) for r in u)))
+        units.sort(key=lambda u: (phases.index(u[0].phase),
+                                  -train_seconds(plan, u[0], rates, sum(r.total_steps - last_step(r) for r in u))))
         batches = [(u[0].key if len(u) == 1 else f"{u[0].group}/{u[0].condition} (population)", u) for u in units]
         lanes, n_jobs = study.jobs, 1
     members = dict(batches)
@@ -1058,9 +1077,11 @@ def run_training_phase(plan: Plan, runner: Runner, phase: str, runs: list[RunSpe
         what = ", ".join(r.key for r in unit) if len(unit) <= 3 else f"{len(unit)} runs ({unit[0].key}, ...)"
         return f"{what} ({steps:,} env steps)"
 
+    seconds = sum(phase_seconds(plan, name, todo, rates, remaining=True) for name in phases)
     print(f"phase {phase}: training {len(todo)} runs ({sum(r.total_steps for r in todo):,} env steps; "
-          f"about {duration(phase_seconds(plan, phase, todo, rates, remaining=True))}); logs in {log_dir}")
-    results = runner.run(jobs, lanes, describe)
+          f"about {duration(seconds)}); logs in {log_dir}")
+    results = runner.run(jobs, lanes, describe,
+                         ready=lambda name: all(r.source is None or run_done(r.source) for r in members[name]))
     for name, unit in batches:
         for run in unit:
             if run_done(run):
@@ -1070,6 +1091,8 @@ def run_training_phase(plan: Plan, runner: Runner, phase: str, runs: list[RunSpe
             if not run.run_dir.exists() and code == 0:
                 problems.append(f"{run.key}: the launcher finished but {run.run_dir} was not made; the run folder "
                                 f"naming of trifinger_mj.train may have changed (log: {log})")
+            elif code is None and name not in results and run.source is not None and not run_done(run.source):
+                problems.append(f"{run.key}: not started, its source {run.source.key} did not finish")
             elif code is None:
                 problems.append(f"{run.key}: not finished (stopped); rerun the study to resume it")
             else:
@@ -1163,11 +1186,24 @@ def _write_if_changed(path: Path, data: bytes) -> bool:
     return True
 
 
+TRANSFER_CHECKPOINT = "transfer.pt"  # a pre-training run's networks, exported: transfer.source for anyone
+
+
 def export_run(plan: Plan, run: RunSpec) -> bool:
     """Copy a finished run's small summaries to results/<study>/<group>/<condition>/seed=K/; True if anything
-    changed. The binned curve is what `analyze` and the report read in place of episodes.csv."""
+    changed. The binned curve is what `analyze` and the report read in place of episodes.csv. A pre-training
+    run also exports its final networks (transfer.pt, without optimizer state), so that a fine-tuning
+    condition can be rerun from the study's own source agents on a fresh clone."""
+    from trifinger_mj.agent.checkpoint import read_extra, save_parts
+
     out = plan.results_dir / run.export_key
     src = run.run_dir
+    final = src / "checkpoints" / "final.pt"
+    transfer = out / TRANSFER_CHECKPOINT
+    changed = False
+    if run.phase == "pretrain" and (not transfer.exists() or transfer.stat().st_mtime < final.stat().st_mtime):
+        save_parts(final, transfer)
+        changed = True
     summary = (src / "summary.json").read_bytes()
     eval_json = src / "eval" / "results.json"
     exported_eval = out / "eval" / "results.json"
@@ -1176,12 +1212,12 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
                  and (not eval_json.exists() or (exported_eval.exists()
                                                  and exported_eval.read_bytes() == eval_json.read_bytes())))
     if unchanged:
-        return False
+        return changed
     with open(src / "episodes.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     bins = binned_curve(rows, plan.study.results["bin_episodes"], plan.study.results["max_rows"])
     text = [",".join(CURVE_FIELDS)] + [",".join(str(b[k]) for k in CURVE_FIELDS) for b in bins]
-    changed = _write_if_changed(out / "curve.csv", ("\n".join(text) + "\n").encode())
+    changed |= _write_if_changed(out / "curve.csv", ("\n".join(text) + "\n").encode())
     changed |= _write_if_changed(out / "summary.json", summary)
     for name in ("evaluations.csv",):
         if (src / name).exists():
@@ -1189,9 +1225,7 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
     for name in ("results.json", "results.csv"):
         if (src / "eval" / name).exists():
             changed |= _write_if_changed(out / "eval" / name, (src / "eval" / name).read_bytes())
-    from trifinger_mj.agent.checkpoint import read_extra
-
-    extra = read_extra(src / "checkpoints" / "final.pt")
+    extra = read_extra(final)
     record = extra.get("record") or extra.get("config") if isinstance(extra, dict) else None
     overrides = (src / ".hydra" / "overrides.yaml")
     config = {"run": {"key": run.key, "command": "python " + shlex.join(plan.train_command(run)[1:]),
@@ -1260,9 +1294,11 @@ def run_study(plan: Plan, runs: list[RunSpec]) -> int:
     problems: list[str] = []
     try:
         print(summary_text(plan, runs), flush=True)
-        for phase in ("pretrain", "target"):
-            runner.phase = phase
-            problems += run_training_phase(plan, runner, phase, runs)
+        # Sweeps are launched phase by phase (a sweep's jobs start together); single jobs as their sources finish.
+        phases = [("pretrain",), ("target",)] if plan.study.launch == "sweeps" else [("pretrain", "target")]
+        for group in phases:
+            runner.phase = "+".join(group)
+            problems += run_training_phase(plan, runner, group, runs)
             if runner.stopping:
                 break
             print(summary_text(plan, runs), flush=True)

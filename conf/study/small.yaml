@@ -1,5 +1,5 @@
 # The paper's study at laptop scale: python -m trifinger_mj.study small   (--dry-run lists it, --status)
-# Every comparison of Wang and Jin's section 5 on the three target tasks, 3 seeds each, in about 5.5 hours
+# Every comparison of Wang and Jin's section 5 on the three target tasks, 3 seeds each, in about 4.5 hours
 # on a 2-core laptop (two one-thread jobs side by side); it resumes, so it may span several sittings. It
 # writes runs/study/small/, results/small/ (kept in the repository) and docs/study.md.
 #
@@ -13,24 +13,21 @@
 # - evaluations during training every 10 k steps on 10 episodes of the target task: a target-task curve
 #   for curricula too (their training curve shows the easier stage first).
 #
-# Budgets (env steps) and the wall-time arithmetic, at the issue's 230 env steps/s per one-thread job,
-# 2 jobs side by side (460/s), evaluation at about 1,000 env steps/s per job (measured, busy machine):
+# Budgets (env steps) and the wall-time arithmetic, measured on this study's first runs: a population of
+# 3 seeds in one one-thread process trains about 125 env steps/s per member (evaluations during training
+# included), 2 such processes side by side:
 #   pre-training  fixed push  3 seeds x 200 k =   600 k   (the quickstart's curves cross 0.9 at 175-330 k)
 #                 grasp       3 seeds x  20 k =    60 k   (a tenth of the fixed push, as in the paper)
-#   target tasks  size 7 + goal 9 + mass 7 = 23 conditions x 3 seeds = 69 runs x 100 k = 6,900 k
-#   training      7,560 k / 460/s                                          = 4 h 34 min
-#   evaluations during training (10 x 10 episodes x 125 steps per 100 k)     ~ 0.9 M steps: 8 min
-#   final evaluation 69 x 2 splits + 6 x 1 split, 100 episodes x 125 steps  = 1.8 M steps / 2,000/s: 15 min
-#   start-up (~10 s per job) and the tail of each phase                        ~ 15 min
-#   total about 5 h 20 min (--dry-run prints the estimate from the same model; --status the time left from
-#   the measured rate). With population: true (one process per condition, about 1.4x the env steps/s per
-#   core at K=4 as expected for the population learner) the same study takes about 4 h, or target budgets
-#   of 150 k fit in the 6 hours.
-# Why 100 k on the target tasks: 69 target runs must share about 8 M env steps; from scratch on the
-# random-goal task the quickstart's set-up reached 0.34 at 100 k (one seed, calibration of the issue), so
-# every task's baseline is expected off the floor, and transfer has room to show a jump start and speed.
-# Random mass learned more slowly in calibration (0.5-0.93 from 300 k on) and random size with Table 1's
-# range hardly at all; so task 1 uses the paper's text's range, edges from 3.5 cm (size_advanced_text).
+#   target tasks  size 7 + goal 9 + mass 7 = 23 conditions x 3 seeds = 69 runs x 150 k = 10,350 k
+#   training      11,010 k / (2 x 3 x 125/s)                               = about 4 h 05 min
+#   final evaluation 69 x 2 splits + 6 x 1 split, 100 episodes x 125 steps  = 1.8 M steps, about 10 min
+#   total about 4 h 20 min (--dry-run prints the estimate from the same model; --status the time left from
+#   the measured rate). A job starts as soon as what it fine-tunes from has finished, so the other core
+#   trains the baselines and curricula while the fixed push pre-trains.
+# Why 150 k on the target tasks: at 100 k the from-scratch baselines (3 seeds, 100 episodes) reached only
+# 0.01-0.11 on random size, 0.14-0.25 on random goal and 0.10-0.28 on random mass, too near the floor to
+# tell strategies apart; 200 k would not fit the 6 hours. Random size uses the paper's text's range, edges
+# from 3.5 cm (size_advanced_text): with Table 1's 1.5 cm it hardly learned in calibration.
 # Switch points are fractions of the budget: the paper's 800 / 1200 / 1800 and 400 + 1200 of 3 M.
 name: small
 description: every comparison of the paper's section 5 at laptop scale, 3 seeds
@@ -60,11 +57,11 @@ pretrain:
 tasks:
   size:                    # task 1, context-aware; the paper's text's range [0.035, 0.095]
     overrides: [task.stages.advanced=size_advanced_text]
-    total_steps: 100000
+    total_steps: 150000
   goal:                    # task 2, context-aware
-    total_steps: 100000
+    total_steps: 150000
   mass:                    # task 3, the mass hidden from the agent
-    total_steps: 100000
+    total_steps: 150000
 conditions:
   scratch:                 # the baseline (Figs 5-13)
     overrides: [+experiment=small/baseline]
@@ -110,7 +107,7 @@ report:
   steps_margin: 0.1        # the same for time to threshold, as a fraction of the budget
   early_fraction: 0.3      # "helps early": the curve's mean over the first 30 % of the budget
 rate:                      # assumed until runs of this study have measured it
-  steps_per_s: 230
+  steps_per_s: 270          # a one-thread single run beside another job (3 x 125/s in a population, / 1.4)
   eval_steps_per_s: 1000
   population_speedup: 1.4
   startup_s: 10

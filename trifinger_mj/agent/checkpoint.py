@@ -44,7 +44,7 @@ class LoadedCheckpoint:
 
 
 def save(path: str | os.PathLike, agent: SAC, counters: dict[str, int] | None = None, extra: object = None) -> None:
-    """Write every part atomically (a temporary file in the same folder, then a rename).
+    """Write every part atomically.
 
     ``counters`` (e.g. {"env_steps": ...}) are stored with the agent's update count; ``extra`` is any
     plain data, such as the run's config. Both must be plain containers so weights_only loading works.
@@ -72,18 +72,7 @@ def save(path: str | os.PathLike, agent: SAC, counters: dict[str, int] | None = 
         },
         "extra": extra,
     }
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    _write(path, payload)
 
 
 def load(path: str | os.PathLike, agent: SAC, parts: Iterable[str] = WHOLE_MODEL) -> LoadedCheckpoint:
@@ -141,6 +130,34 @@ def load(path: str | os.PathLike, agent: SAC, parts: Iterable[str] = WHOLE_MODEL
             torch.cuda.set_rng_state(saved["rng"]["cuda"], agent.device)
     agent.discard_graph()  # a captured update would still point at the replaced optimizer state
     return LoadedCheckpoint(parts, data["meta"], dict(saved.get("counters", {})), data["extra"])
+
+
+def save_parts(source: str | os.PathLike, path: str | os.PathLike, parts: Iterable[str] = WHOLE_MODEL) -> None:
+    """Write a copy of checkpoint `source` that holds only `parts` and its counters (atomically): what a
+    transfer loads, without the optimizer state a resumed run needs (about half the file)."""
+    parts = tuple(parts)
+    data = _read(source)
+    missing = [p for p in parts if p not in data["parts"]]
+    if missing:
+        raise ValueError(f"{source} has no part(s) {missing}; it has {list(data['parts'])}")
+    keep = {p: data["parts"][p] for p in (*parts, "counters") if p in data["parts"]}
+    _write(path, {**data, "parts": keep})
+
+
+def _write(path: str | os.PathLike, payload: dict) -> None:
+    """torch.save to a temporary file in the same folder, then a rename: a reader never sees half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(payload, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
 
 
 def read_extra(path: str | os.PathLike) -> object:
