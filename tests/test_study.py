@@ -250,6 +250,27 @@ def test_report_only_rebuilds_the_report_from_results_alone(tiny_study, tmp_path
         sorted(p.name for p in (root / "docs" / "images").iterdir())
 
 
+def test_single_jobs_are_evaluated_and_exported_as_they_finish(tmp_path):
+    # launch: runs (the small study's): fine-tuning waits for its source only, and each run is evaluated and
+    # exported right after it trains, so the evaluation phase at the end finds nothing left
+    path = variant(tmp_path, "runs", launch="runs")
+    result = subprocess.run([sys.executable, "-m", "trifinger_mj.study", "--config", str(path), *dirs(tmp_path)],
+                            capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    lines = result.stdout.splitlines()
+
+    def at(word: str, what: str) -> int:
+        return next(n for n, line in enumerate(lines) if f" {word} " in line and f" {what} " in f"{line} ")
+
+    plan = study.build_plan(study.load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    for run in plan.runs:
+        assert at("done", run.key) < at("start", f"evaluate {run.key}"), run.key
+        if run.source is not None:
+            assert at("done", run.source.key) < at("start", run.key), run.key
+        assert (tmp_path / "results" / run.export_key / "eval" / "results.json").is_file()
+    assert "phase evaluate: nothing to evaluate" in result.stdout
+
+
 def test_a_killed_run_resumes_where_it_stopped(tmp_path):
     # One longer run, launched one run per call (launch: runs, the default); SIGTERM to the study mid-run.
     data = yaml.safe_load(TINY.read_text())

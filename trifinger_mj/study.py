@@ -989,9 +989,12 @@ class Runner:
                 pass
 
     def run(self, jobs: list[tuple[str, list[str], Path]], lanes: int, describe,
-            ready: Callable[[str], bool] = lambda name: True) -> dict[str, tuple[int, float]]:
+            ready: Callable[[str], bool] = lambda name: True,
+            on_done: Callable[[str, int, float], None] = lambda name, code, seconds: None,
+            ) -> dict[str, tuple[int, float]]:
         """Run (name, command, log) jobs, each once `ready(name)` holds (the first ready one in the queue takes
-        a free lane); returns name -> (exit code, seconds). Jobs that never became ready have no result."""
+        a free lane), calling `on_done(name, exit code, seconds)` as each ends; returns name -> (exit code,
+        seconds). Jobs that never became ready have no result."""
         queue, results, started = list(jobs), {}, {}
         logs = {}
         try:
@@ -1025,6 +1028,7 @@ class Runner:
                     self.write_state()
                     status = "done " if proc.returncode == 0 else f"FAILED (exit {proc.returncode})"
                     print(f"{time.strftime('%H:%M:%S')} {status} {describe(name)} in {duration(seconds)}", flush=True)
+                    on_done(name, proc.returncode, seconds)
                 if self.stopping and not self.running:
                     break
                 if not self.running and not any(ready(job[0]) for job in queue):
@@ -1070,18 +1074,36 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
         lanes, n_jobs = study.jobs, 1
     members = dict(batches)
     jobs = [(name, plan.launch_command(unit, n_jobs), log_dir / f"{_safe(name)}.log") for name, unit in batches]
+    # With single jobs, each run is evaluated and exported as soon as it has trained (first in the queue, so
+    # they go before the next training job): results/ and the report then grow as the study goes, and a
+    # study stopped for the night leaves every finished run's results behind.
+    evaluations = {} if study.launch == "sweeps" else {f"eval:{r.key}": r for r in todo}
+    jobs = [_evaluation_job(plan, name, run) for name, run in evaluations.items()] + jobs
 
     def describe(name: str) -> str:
+        if name in evaluations:
+            return f"evaluate {evaluations[name].key}"
         unit = members[name]
         steps = sum(r.total_steps for r in unit)
         what = ", ".join(r.key for r in unit) if len(unit) <= 3 else f"{len(unit)} runs ({unit[0].key}, ...)"
         return f"{what} ({steps:,} env steps)"
 
+    trained_by = {run.key: name for name, unit in batches for run in unit}
+
+    def ready(name: str) -> bool:
+        if name in evaluations:  # once its training job has exited, not merely written its final checkpoint
+            run = evaluations[name]
+            return run_done(run) and trained_by[run.key] not in runner.running
+        return all(r.source is None or run_done(r.source) for r in members[name])
+
+    def on_done(name: str, code: int, seconds: float) -> None:
+        if name in evaluations and code == 0:  # a failed evaluation is retried (and reported) by its phase
+            _after_evaluation(plan, evaluations[name], seconds)
+
     seconds = sum(phase_seconds(plan, name, todo, rates, remaining=True) for name in phases)
     print(f"phase {phase}: training {len(todo)} runs ({sum(r.total_steps for r in todo):,} env steps; "
           f"about {duration(seconds)}); logs in {log_dir}")
-    results = runner.run(jobs, lanes, describe,
-                         ready=lambda name: all(r.source is None or run_done(r.source) for r in members[name]))
+    results = runner.run(jobs, lanes, describe, ready, on_done)
     for name, unit in batches:
         for run in unit:
             if run_done(run):
@@ -1116,6 +1138,23 @@ def _read_timings(runs_dir: Path) -> dict:
         return {}
 
 
+def _evaluation_job(plan: Plan, name: str, run: RunSpec) -> tuple[str, list[str], Path]:
+    return name, plan.evaluate_command(run), plan.runs_dir / "logs" / "evaluate" / f"{_safe(run.key)}.log"
+
+
+def _after_evaluation(plan: Plan, run: RunSpec, seconds: float) -> None:
+    """Record an evaluation's time (for the estimates) and export the run, now that it is complete."""
+    if eval_state(plan, run) != "done":
+        return
+    timings = _read_timings(plan.runs_dir)
+    timings[run.key] = {"eval_seconds": round(seconds, 2), "eval_steps": plan.eval_steps(run)}
+    (plan.runs_dir / "study_timings.json").write_text(json.dumps(timings, indent=1, sort_keys=True))
+    try:
+        export_run(plan, run)
+    except (OSError, ValueError) as err:  # the report phase exports again, and says so if it still fails
+        print(f"export of {run.key} failed for now: {err}", flush=True)
+
+
 def run_evaluation_phase(plan: Plan, runner: Runner, runs: list[RunSpec]) -> list[str]:
     todo = [r for r in runs if eval_state(plan, r) in ("left", "stale")]
     waiting = [r for r in runs if eval_state(plan, r) == "waiting"]
@@ -1123,23 +1162,24 @@ def run_evaluation_phase(plan: Plan, runner: Runner, runs: list[RunSpec]) -> lis
     if not todo:
         print("phase evaluate: nothing to evaluate")
         return problems
-    log_dir = plan.runs_dir / "logs" / "evaluate"
     by_name = {f"eval:{r.key}": r for r in todo}
-    jobs = [(name, plan.evaluate_command(r), log_dir / f"{_safe(r.key)}.log") for name, r in by_name.items()]
+    jobs = [_evaluation_job(plan, name, r) for name, r in by_name.items()]
     print(f"phase evaluate: {len(todo)} evaluations ({plan.study.evaluation['episodes']} episodes per split); "
-          f"logs in {log_dir}")
-    results = runner.run(jobs, plan.study.jobs, lambda name: f"evaluate {by_name[name].key}")
-    timings = _read_timings(plan.runs_dir)
-    for name, run in by_name.items():
-        code, seconds = results.get(name, (None, 0.0))
+          f"logs in {plan.runs_dir / 'logs' / 'evaluate'}")
+
+    def on_done(name: str, code: int, seconds: float) -> None:
+        if code == 0:
+            _after_evaluation(plan, by_name[name], seconds)
+
+    results = runner.run(jobs, plan.study.jobs, lambda name: f"evaluate {by_name[name].key}", on_done=on_done)
+    for (name, _, log), run in zip(jobs, by_name.values()):
+        code, _ = results.get(name, (None, 0.0))
         if code == 0 and eval_state(plan, run) == "done":
-            timings[run.key] = {"eval_seconds": round(seconds, 2), "eval_steps": plan.eval_steps(run)}
-        elif code is None:
+            continue
+        if code is None:
             problems.append(f"{run.key}: evaluation stopped before it finished")
         else:
-            log = log_dir / f"{_safe(run.key)}.log"
             problems.append(f"{run.key}: evaluation failed (exit {code}):\n" + _tail(log, 8))
-    (plan.runs_dir / "study_timings.json").write_text(json.dumps(timings, indent=1, sort_keys=True))
     return problems
 
 
@@ -1241,15 +1281,15 @@ def run_export(plan: Plan, runs: list[RunSpec]) -> int:
     return changed
 
 
-def run_analysis(plan: Plan, runner: Runner, changed: bool) -> list[str]:
+def run_analysis(plan: Plan, runner: Runner) -> list[str]:
     """`python -m trifinger_mj.analyze` per task on the exported results, into <runs>/analysis/<task>/ (again
-    only where the export changed)."""
+    only where results are newer than the analysis)."""
     problems = []
     baseline = plan.study.report["baseline"]
     for task in plan.study.tasks:
         folder = plan.results_dir / task
         out = plan.runs_dir / "analysis" / task
-        if not (folder / baseline).exists() or (not changed and (out / "report.md").exists()):
+        if not (folder / baseline).exists() or _latest_mtime(folder.rglob("*")) < _latest_mtime([out / "report.md"]):
             continue
         command = [sys.executable, "-m", "trifinger_mj.analyze", str(folder), "--baseline", baseline,
                    "--window", str(plan.study.report["window"]), "--out", str(out)]
@@ -1307,8 +1347,8 @@ def run_study(plan: Plan, runs: list[RunSpec]) -> int:
             problems += run_evaluation_phase(plan, runner, runs)
         if not runner.stopping:
             runner.phase = "report"
-            changed = run_export(plan, plan.runs)
-            problems += run_analysis(plan, runner, changed > 0)
+            run_export(plan, plan.runs)
+            problems += run_analysis(plan, runner)
             path = study_report.build_report(plan.study, plan.results_dir, plan.docs_dir)
             print(f"report: {path}")
         print(summary_text(plan, runs), flush=True)
