@@ -1068,7 +1068,8 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
         lanes, n_jobs = (len(batches) if plan.concurrent_sweeps else 1), study.jobs
     else:
         units = launch_units(plan, todo)
-        units.sort(key=lambda u: (phases.index(u[0].phase),
+        # Pre-training first, then what an earlier sitting started (its results come soonest), longest first.
+        units.sort(key=lambda u: (phases.index(u[0].phase), not any(last_step(r) for r in u),
                                   -train_seconds(plan, u[0], rates, sum(r.total_steps - last_step(r) for r in u))))
         batches = [(u[0].key if len(u) == 1 else f"{u[0].group}/{u[0].condition} (population)", u) for u in units]
         lanes, n_jobs = study.jobs, 1
