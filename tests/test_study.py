@@ -444,12 +444,17 @@ def synthetic(tmp_path_factory):
                                 {"in": ood + 0.1, "ood": ood},
                                 source_steps={"whole": 200_000, "policy": 200_000, "across_whole": 20_000,
                                               "across_policy": 20_000}.get(name, 0))
-    return root, study.load_study(SMALL)
+    # an export from before a budget change: left out of the comparisons, and named in the report
+    write_synthetic_run(root / "results" / "goal" / "scratch" / "seed=3", np.ones(n // 2), None, {"in": 1, "ood": 1})
+    tasks = yaml.safe_load(SMALL.read_text())["tasks"]
+    tasks["goal"]["total_steps"] = 125 * n
+    return root, study.load_study(variant(root, "small_synthetic", SMALL, tasks=tasks))
 
 
 def test_report_verdicts_on_synthetic_curves(synthetic):
     root, s = synthetic
     results = study_report.claim_results(s, root / "results")
+    assert [r.seed for r in study_report.load_task(s, root / "results", "goal").runs["scratch"]] == [0, 1, 2]
     assert results["3"].verdict == "agrees"  # jump start of whole-model transfer on task 2
     assert results["5"].verdict == "agrees"  # higher asymptote
     assert results["7"].verdict == "agrees"  # policy-only: no gain
@@ -469,6 +474,7 @@ def test_report_is_written_with_figures_and_rows_for_every_claim(synthetic, tmp_
     path = study_report.build_report(s, root / "results", tmp_path)
     text = path.read_text()
     assert path.name == "study.md"
+    assert "Left out, trained to another budget: scratch/seed=3 (25,000 env steps)." in text
     rows = [line for line in text.splitlines() if line.startswith("| ") and line.split("|")[1].strip().isdigit()]
     assert len(rows) == len(study_report.CLAIMS)
     assert sum("not run yet" in r for r in rows) == sum(c.task != "goal" for c in study_report.CLAIMS)

@@ -135,6 +135,7 @@ class TaskData:
     threshold: float | None
     budget: float  # the baseline's (or the longest) run length in env steps
     threshold_rule: str
+    other_budget: list[str] = field(default_factory=list)  # exported runs of another budget, left out
 
 
 def per_seed(run: analyze.Run, window: int, threshold: float | None, early_fraction: float) -> dict[str, float]:
@@ -165,10 +166,16 @@ def load_task(study, results_dir: Path, task: str) -> TaskData:
     settings = study.report
     folder = Path(results_dir) / task
     runs: dict[str, list[analyze.Run]] = {}
+    other_budget = []
+    wanted = study.tasks[task].total_steps
     if folder.is_dir():
         for run in analyze.find_runs([folder], settings["metric"]):
-            if run.condition in study.conditions:
-                runs.setdefault(run.condition, []).append(run)
+            if run.condition not in study.conditions:
+                continue
+            if wanted and run.summary.get("env_steps") != wanted:  # an export from before a budget change
+                other_budget.append(f"{run.condition}/seed={run.seed} ({run.summary.get('env_steps'):,} env steps)")
+                continue
+            runs.setdefault(run.condition, []).append(run)
     for group in runs.values():
         group.sort(key=lambda r: r.seed)
     window, early = int(settings["window"]), float(settings["early_fraction"])
@@ -189,7 +196,7 @@ def load_task(study, results_dir: Path, task: str) -> TaskData:
         rule = (f"{threshold:.3f}: {settings['threshold_of_baseline']:g} x the baseline's mean final "
                 f"{np.mean(finals):.3f}, at least {settings['threshold_floor']:g}")
     seeds = {c: [per_seed(r, window, threshold, early) for r in group] for c, group in runs.items()}
-    return TaskData(task, runs, seeds, threshold, budget, rule)
+    return TaskData(task, runs, seeds, threshold, budget, rule, sorted(other_budget))
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -475,7 +482,9 @@ def setup_lines(study, results_dir: Path, tasks: dict[str, TaskData],
     for task, spec in study.tasks.items():
         lines.append(f"- {TASK_TITLES[task]}: `{' '.join(['task=' + task, *spec.overrides])}`"
                      + (f", {spec.total_steps:,} env steps" if spec.total_steps else "")
-                     + f"; threshold {tasks[task].threshold_rule}.")
+                     + f"; threshold {tasks[task].threshold_rule}."
+                     + (f" Left out, trained to another budget: {', '.join(tasks[task].other_budget)}."
+                        if tasks[task].other_budget else ""))
     lines += [
         f"- Curves: last-step `{s['metric']}` per training episode, rolling mean of {s['window']} episodes "
         "(exported in bins, read back as episodes). Start: the target task's first window; final: the last window; "
