@@ -39,4 +39,4 @@ hydra:
         # source is named by a short tag instead: run_dirname in trifinger_mj/train.py).
         # total_steps too: a larger one extends the run in its folder.
         exclude_keys: [seed, transfer.source, out_dir, torch_threads, quiet, log_every, checkpoint_every,
-                       agent.device, hydra.launcher.n_jobs, total_steps, population]
+                       save_replay, agent.device, hydra.launcher.n_jobs, total_steps, population]

@@ -78,9 +78,11 @@ def test_a_population_refuses_if_any_member_folder_is_busy(tmp_path):
 def test_a_larger_total_steps_extends_the_run_in_its_folder(tmp_path):
     run_cli([*TINY, f"out_dir={tmp_path}"], tmp_path)
     run_dir = next(tmp_path.rglob("summary.json")).parent
-    longer = run_cli([*TINY, "total_steps=300", f"out_dir={tmp_path}"], tmp_path)
+    # save_replay is a run-time setting: the same folder, and from now on the buffer is checkpointed with it
+    longer = run_cli([*TINY, "total_steps=300", "save_replay=true", f"out_dir={tmp_path}"], tmp_path)
     assert "already finished" not in longer.stdout and "resuming" in longer.stderr
     assert [p.parent for p in tmp_path.rglob("summary.json")] == [run_dir]
+    assert (run_dir / "checkpoints" / "replay.pt").is_file()
     steps = [int(r["env_step"]) for r in read_csv(run_dir / "episodes.csv")]
     assert steps == list(range(25, 301, 25))  # continued from 200, no restart, no duplicates
     assert yaml.safe_load((run_dir / "config.yaml").read_text())["total_steps"] == 300

@@ -125,7 +125,8 @@ def config_from_dict(cfg: Mapping[str, Any]) -> TrainConfig:
 # Settings a resumed run may change. All but total_steps leave what is learned alone; total_steps extends the
 # run, and where the learning rate falls to lr_final or switch_at is left to split the run evenly, those
 # schedules are spread over the new length from then on.
-RUNTIME_SETTINGS = ("total_steps", "checkpoint_every", "log_every", "torch_threads", "quiet", "agent.device")
+RUNTIME_SETTINGS = ("total_steps", "checkpoint_every", "log_every", "save_replay", "torch_threads", "quiet",
+                    "agent.device")
 
 
 def changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str = "") -> list[str]:

@@ -1078,7 +1078,8 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
     # With single jobs, each run is evaluated and exported as soon as it has trained (first in the queue, so
     # they go before the next training job): results/ and the report then grow as the study goes, and a
     # study stopped for the night leaves every finished run's results behind.
-    evaluations = {} if study.launch == "sweeps" else {f"eval:{r.key}": r for r in todo}
+    evaluations = {} if study.launch == "sweeps" else {
+        f"eval:{r.key}": r for r in runs if r.phase in phases and eval_state(plan, r) != "done"}
     jobs = [_evaluation_job(plan, name, run) for name, run in evaluations.items()] + jobs
 
     def describe(name: str) -> str:
@@ -1094,7 +1095,7 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
     def ready(name: str) -> bool:
         if name in evaluations:  # once its training job has exited, not merely written its final checkpoint
             run = evaluations[name]
-            return run_done(run) and trained_by[run.key] not in runner.running
+            return run_done(run) and trained_by.get(run.key) not in runner.running
         return all(r.source is None or run_done(r.source) for r in members[name])
 
     def on_done(name: str, code: int, seconds: float) -> None:

@@ -26,6 +26,7 @@ jobs: 64
 overrides:
   - eval.every=100000      # 10 episodes every 100 k: the presets' 100 episodes would cost 83 k steps each
   - eval.episodes=10
+  - save_replay=true       # a preempted job resumes exactly, its replay buffer included
 pretrain:
   fixed:
     overrides: [+experiment=paper/pretrain_fixed]

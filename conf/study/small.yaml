@@ -47,6 +47,7 @@ overrides:
   - eval.every=10000
   - eval.episodes=10
   - torch_threads=1
+  - save_replay=true       # a run stopped mid-way (a sitting ends) resumes exactly, its replay buffer included
 pretrain:
   fixed:                   # within-task source: the paper's preliminary task
     overrides: [+experiment=small/pretrain_fixed]
