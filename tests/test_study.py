@@ -329,6 +329,27 @@ def test_runner_starts_each_job_once_its_dependency_is_done_and_skips_what_waits
     assert "after_bad" not in starts
 
 
+def test_a_failing_after_job_step_does_not_stop_the_other_jobs(tmp_path, capsys):
+    runner = study.Runner(SimpleNamespace(runs_dir=tmp_path), tmp_path / "lock")
+    quick = [sys.executable, "-c", "pass"]
+    jobs = [(name, quick, tmp_path / f"{name}.log") for name in ("a", "b", "c")]
+
+    def on_done(name: str, code: int, seconds: float) -> None:
+        if name == "a":
+            raise RuntimeError("disk full")
+
+    results = runner.run(jobs, 1, describe=lambda name: name, on_done=on_done)
+    assert sorted(results) == ["a", "b", "c"] and not runner.running
+    assert "after a: RuntimeError: disk full" in capsys.readouterr().out
+
+
+def test_the_estimate_starts_each_job_when_what_it_needs_has_ended():
+    # lane 1: job 0 (0-10), then job 2, which needs job 0 (10-15); lane 2: job 1 (0-1), job 3 (1-6), then idle
+    assert study.makespan_with_needs([10, 1, 5, 5], [set(), set(), {0}, set()], 2) == 15
+    assert study.makespan_with_needs([10, 1, 5, 5], [set()] * 4, 2) == 11  # without the dependency
+    assert study.makespan_with_needs([3, 4], [set(), set()], 1) == 7
+
+
 def test_a_run_finished_at_a_smaller_budget_is_not_done(tmp_path):
     run = study.RunSpec("goal/scratch/seed=0", "target", "goal", "scratch", 0, {}, run_dir=tmp_path,
                         total_steps=150_000)

@@ -26,6 +26,7 @@ import math
 import os
 import re
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -643,14 +644,19 @@ def select(plan: Plan, pattern: str | None) -> list[RunSpec]:
 # What is on disk
 
 
+def trained_steps(run: RunSpec) -> int:
+    """The env steps of the run's last finish (0 if it has not finished)."""
+    if not (run.run_dir / "checkpoints" / "final.pt").is_file():
+        return 0
+    try:
+        return int(json.loads((run.run_dir / "summary.json").read_text()).get("env_steps", 0))
+    except (OSError, ValueError, TypeError):
+        return 0
+
+
 def run_done(run: RunSpec) -> bool:
     """Finished at the study's budget: a run finished at a smaller one is extended when the study reruns."""
-    if not (run.run_dir / "checkpoints" / "final.pt").is_file():
-        return False
-    try:
-        return json.loads((run.run_dir / "summary.json").read_text()).get("env_steps", 0) >= run.total_steps
-    except (OSError, ValueError):
-        return False
+    return trained_steps(run) >= max(run.total_steps, 1)
 
 
 def last_step(run: RunSpec) -> int:
@@ -803,6 +809,49 @@ def phase_seconds(plan: Plan, phase: str, runs: list[RunSpec], rates: Rates, rem
     return 0.0
 
 
+def ordered_units(plan: Plan, runs: list[RunSpec], rates: Rates) -> list[list[RunSpec]]:
+    """The launch units of `runs` in the order single jobs start: pre-training first, then what an earlier
+    sitting started (its results come soonest), longest first."""
+    units = launch_units(plan, runs)
+    units.sort(key=lambda u: (u[0].phase != "pretrain", not any(last_step(r) for r in u),
+                              -train_seconds(plan, u[0], rates, sum(r.total_steps - last_step(r) for r in u))))
+    return units
+
+
+def makespan_with_needs(durations: list[float], needs: list[set[int]], lanes: int) -> float:
+    """Wall time of jobs on `lanes` workers where job j may start only once the jobs in needs[j] have ended:
+    each free worker takes the first job in the list that is ready then (as Runner.run does)."""
+    free, finish, queue = [0.0] * max(1, lanes), {}, list(range(len(durations)))
+    while queue:
+        lane = free.index(min(free))
+        now = free[lane]
+        ready = [j for j in queue if all(d in finish and finish[d] <= now for d in needs[j])]
+        if ready:
+            finish[ready[0]] = now + durations[ready[0]]
+            free[lane] = finish[ready[0]]
+            queue.remove(ready[0])
+            continue
+        later = [finish[d] for j in queue for d in needs[j] if d in finish and finish[d] > now]
+        if not later:
+            break  # what is left needs a job that is not in the list
+        free[lane] = min(later)
+    return max(finish.values(), default=0.0)
+
+
+def training_seconds(plan: Plan, runs: list[RunSpec], rates: Rates, remaining: bool) -> float:
+    """Estimated wall time of the (remaining) training of `runs`: sweeps phase after phase; single jobs in one
+    pass, a fine-tuning job starting when its pre-training ends."""
+    if plan.study.launch == "sweeps":
+        return sum(phase_seconds(plan, phase, runs, rates, remaining) for phase in ("pretrain", "target"))
+    todo = [r for r in runs if r.phase in ("pretrain", "target") and not (remaining and run_done(r))]
+    units = ordered_units(plan, todo, rates)
+    index = {r.key: n for n, unit in enumerate(units) for r in unit}
+    durations = [rates.startup_s + train_seconds(plan, u[0], rates, sum(
+        max(0, r.total_steps - (last_step(r) if remaining else 0)) for r in u)) for u in units]
+    needs = [{index[r.source.key] for r in u if r.source is not None and r.source.key in index} for u in units]
+    return makespan_with_needs(durations, needs, plan.study.jobs)
+
+
 def _sweep_durations(plan: Plan, runs: list[RunSpec], rates: Rates, remaining: bool) -> list[list[float]]:
     out = []
     for sweep in sweeps(plan, runs):
@@ -876,7 +925,7 @@ def summary_text(plan: Plan, runs: list[RunSpec] | None = None) -> str:
     lines = [f"study {plan.study.name}: {len(runs)} runs in {plan.runs_dir}; results in {plan.results_dir}; "
              f"report {plan.report_path}",
              f"{'phase':<9} {'done':>6} {'running':>8} {'left':>6}   {'env steps left':>15}   {'time left':>10}"]
-    total = 0.0
+    total = training_seconds(plan, runs, rates, remaining=True)  # the phases overlap with single jobs
     for phase in ("pretrain", "target"):
         group = [r for r in runs if r.phase == phase]
         if not group:
@@ -884,7 +933,6 @@ def summary_text(plan: Plan, runs: list[RunSpec] | None = None) -> str:
         states = [run_state(r, running) for r in group]
         left_steps = sum(max(0, r.total_steps - last_step(r)) for r, s in zip(group, states) if s != "done")
         seconds = phase_seconds(plan, phase, group, rates, remaining=True)
-        total += seconds
         interrupted = states.count("interrupted")
         note = f" ({interrupted} interrupted: they resume)" if interrupted else ""
         lines.append(f"{phase:<9} {states.count('done'):>6} {states.count('running'):>8} "
@@ -948,7 +996,8 @@ def dry_run_text(plan: Plan, runs: list[RunSpec]) -> str:
         lines.append(f"      {shlex.join(plan.evaluate_command(run))}")
     lines += ["", f"phase report: export to {plan.results_dir}, analyze per task, write {plan.report_path} and "
               f"{plan.docs_dir / 'images'}/{study.report_name}_*.png", ""]
-    total = sum(phase_seconds(plan, p, runs, rates, remaining=False) for p in ("pretrain", "target", "evaluate"))
+    total = training_seconds(plan, runs, rates, remaining=False) + phase_seconds(plan, "evaluate", runs, rates,
+                                                                                 remaining=False)
     train_steps = sum(r.total_steps for r in runs)
     lines.append(f"estimated total wall time: {duration(total)} ({train_steps:,} training env steps on "
                  f"{study.jobs} jobs at {rates.steps_per_s:.0f} env steps/s each"
@@ -1028,11 +1077,20 @@ class Runner:
                     self.write_state()
                     status = "done " if proc.returncode == 0 else f"FAILED (exit {proc.returncode})"
                     print(f"{time.strftime('%H:%M:%S')} {status} {describe(name)} in {duration(seconds)}", flush=True)
-                    on_done(name, proc.returncode, seconds)
+                    try:
+                        on_done(name, proc.returncode, seconds)
+                    except Exception as err:  # noqa: BLE001 - a failed export must not orphan the other jobs
+                        print(f"after {describe(name)}: {type(err).__name__}: {err} (the report phase retries)",
+                              flush=True)
                 if self.stopping and not self.running:
                     break
                 if not self.running and not any(ready(job[0]) for job in queue):
                     break  # what is left waits on jobs that failed
+        except BaseException:  # a bug or ^C here: the jobs run in their own sessions, so stop them first
+            self.stop(signal.SIGTERM, None)
+            for proc in self.running.values():
+                proc.wait()
+            raise
         finally:
             for handle in logs.values():
                 handle.close()
@@ -1067,17 +1125,14 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
         batches = [(f"sweep {n + 1}", sweep) for n, sweep in enumerate(sweeps(plan, todo))]
         lanes, n_jobs = (len(batches) if plan.concurrent_sweeps else 1), study.jobs
     else:
-        units = launch_units(plan, todo)
-        # Pre-training first, then what an earlier sitting started (its results come soonest), longest first.
-        units.sort(key=lambda u: (phases.index(u[0].phase), not any(last_step(r) for r in u),
-                                  -train_seconds(plan, u[0], rates, sum(r.total_steps - last_step(r) for r in u))))
+        units = ordered_units(plan, todo, rates)
         batches = [(u[0].key if len(u) == 1 else f"{u[0].group}/{u[0].condition} (population)", u) for u in units]
         lanes, n_jobs = study.jobs, 1
     members = dict(batches)
     jobs = [(name, plan.launch_command(unit, n_jobs), log_dir / f"{_safe(name)}.log") for name, unit in batches]
     # With single jobs, each run is evaluated and exported as soon as it has trained (first in the queue, so
-    # they go before the next training job): results/ and the report then grow as the study goes, and a
-    # study stopped for the night leaves every finished run's results behind.
+    # they go before the next training job): results/ grows as the study goes, and a study stopped for the
+    # night leaves the results of every run it has evaluated behind (--report-only then builds the report).
     evaluations = {} if study.launch == "sweeps" else {
         f"eval:{r.key}": r for r in runs if r.phase in phases and eval_state(plan, r) != "done"}
     jobs = [_evaluation_job(plan, name, run) for name, run in evaluations.items()] + jobs
@@ -1102,7 +1157,7 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
         if name in evaluations and code == 0:  # a failed evaluation is retried (and reported) by its phase
             _after_evaluation(plan, evaluations[name], seconds)
 
-    seconds = sum(phase_seconds(plan, name, todo, rates, remaining=True) for name in phases)
+    seconds = training_seconds(plan, todo, rates, remaining=True)
     print(f"phase {phase}: training {len(todo)} runs ({sum(r.total_steps for r in todo):,} env steps; "
           f"about {duration(seconds)}); logs in {log_dir}")
     results = runner.run(jobs, lanes, describe, ready, on_done)
@@ -1146,15 +1201,12 @@ def _evaluation_job(plan: Plan, name: str, run: RunSpec) -> tuple[str, list[str]
 
 def _after_evaluation(plan: Plan, run: RunSpec, seconds: float) -> None:
     """Record an evaluation's time (for the estimates) and export the run, now that it is complete."""
-    if eval_state(plan, run) != "done":
+    if eval_state(plan, run) != "done" or trained_steps(run) > run.total_steps:
         return
     timings = _read_timings(plan.runs_dir)
     timings[run.key] = {"eval_seconds": round(seconds, 2), "eval_steps": plan.eval_steps(run)}
     (plan.runs_dir / "study_timings.json").write_text(json.dumps(timings, indent=1, sort_keys=True))
-    try:
-        export_run(plan, run)
-    except (OSError, ValueError) as err:  # the report phase exports again, and says so if it still fails
-        print(f"export of {run.key} failed for now: {err}", flush=True)
+    export_run(plan, run)  # if it fails, the runner says so and the report phase exports again
 
 
 def run_evaluation_phase(plan: Plan, runner: Runner, runs: list[RunSpec]) -> list[str]:
@@ -1242,17 +1294,21 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
     src = run.run_dir
     final = src / "checkpoints" / "final.pt"
     transfer = out / TRANSFER_CHECKPOINT
-    changed = False
-    if run.phase == "pretrain" and (not transfer.exists() or transfer.stat().st_mtime < final.stat().st_mtime):
-        save_parts(final, transfer)
-        changed = True
     summary = (src / "summary.json").read_bytes()
+    evaluated = eval_state(plan, run) == "done"  # results of an earlier final agent are not this run's
     eval_json = src / "eval" / "results.json"
     exported_eval = out / "eval" / "results.json"
-    unchanged = ((out / "summary.json").exists() and (out / "summary.json").read_bytes() == summary
-                 and (out / "config.yaml").exists() and (out / "curve.csv").exists()
-                 and (not eval_json.exists() or (exported_eval.exists()
-                                                 and exported_eval.read_bytes() == eval_json.read_bytes())))
+    same_summary = (out / "summary.json").exists() and (out / "summary.json").read_bytes() == summary
+    changed = False
+    if run.phase == "pretrain" and not (transfer.exists() and same_summary):
+        save_parts(final, transfer)
+        changed = True
+    if not evaluated and (out / "eval").exists():
+        shutil.rmtree(out / "eval")
+        changed = True
+    unchanged = (same_summary and (out / "config.yaml").exists() and (out / "curve.csv").exists()
+                 and (not evaluated or (exported_eval.exists()
+                                        and exported_eval.read_bytes() == eval_json.read_bytes())))
     if unchanged:
         return changed
     with open(src / "episodes.csv", newline="") as f:
@@ -1265,7 +1321,7 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
         if (src / name).exists():
             changed |= _write_if_changed(out / name, (src / name).read_bytes())
     for name in ("results.json", "results.csv"):
-        if (src / "eval" / name).exists():
+        if evaluated and (src / "eval" / name).exists():
             changed |= _write_if_changed(out / "eval" / name, (src / "eval" / name).read_bytes())
     extra = read_extra(final)
     record = extra.get("record") or extra.get("config") if isinstance(extra, dict) else None
@@ -1277,10 +1333,15 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
     return changed
 
 
-def run_export(plan: Plan, runs: list[RunSpec]) -> int:
-    changed = sum(export_run(plan, r) for r in runs if run_done(r))
-    print(f"export: {sum(run_done(r) for r in runs)} finished runs in {plan.results_dir} ({changed} updated)")
-    return changed
+def run_export(plan: Plan, runs: list[RunSpec]) -> list[str]:
+    """Export every finished run; returns problems (runs trained past the study's budget, which the report
+    would leave out: their folders hold another experiment)."""
+    done = [r for r in runs if run_done(r)]
+    longer = [r for r in done if trained_steps(r) > r.total_steps]
+    changed = sum(export_run(plan, r) for r in done if r not in longer)
+    print(f"export: {len(done) - len(longer)} finished runs in {plan.results_dir} ({changed} updated)")
+    return [f"{r.key}: trained to {trained_steps(r):,} env steps, past the study's {r.total_steps:,}; not exported "
+            f"(move {r.run_dir} away to train it again at the study's budget)" for r in longer]
 
 
 def run_analysis(plan: Plan, runner: Runner) -> list[str]:
@@ -1349,7 +1410,7 @@ def run_study(plan: Plan, runs: list[RunSpec]) -> int:
             problems += run_evaluation_phase(plan, runner, runs)
         if not runner.stopping:
             runner.phase = "report"
-            run_export(plan, plan.runs)
+            problems += run_export(plan, plan.runs)
             problems += run_analysis(plan, runner)
             path = study_report.build_report(plan.study, plan.results_dir, plan.docs_dir)
             print(f"report: {path}")

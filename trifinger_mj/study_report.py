@@ -173,7 +173,9 @@ def load_task(study, results_dir: Path, task: str) -> TaskData:
             if run.condition not in study.conditions:
                 continue
             if wanted and run.summary.get("env_steps") != wanted:  # an export from before a budget change
-                other_budget.append(f"{run.condition}/seed={run.seed} ({run.summary.get('env_steps'):,} env steps)")
+                steps = run.summary.get("env_steps")
+                other_budget.append(f"{run.condition}/seed={run.seed} "
+                                    + (f"({steps:,} env steps)" if isinstance(steps, int) else "(no summary)"))
                 continue
             runs.setdefault(run.condition, []).append(run)
     for group in runs.values():
