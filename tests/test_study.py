@@ -6,7 +6,10 @@ curves whose answer is known."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
+import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -234,6 +237,22 @@ def test_rerun_skips_everything_finished(tiny_study, capsys):
     assert "phase pretrain: nothing to train" in out and "phase target: nothing to train" in out
     assert "phase evaluate: nothing to evaluate" in out and " start " not in out
     assert {p: p.stat().st_mtime_ns for p in watched} == before
+
+
+def test_export_leaves_out_evaluations_of_an_earlier_final_agent(tiny_study, tmp_path):
+    root, plan, _ = tiny_study
+    source = next(r for r in plan.runs if r.key == "goal/scratch/seed=0")
+    run = dataclasses.replace(source, run_dir=tmp_path / "run")
+    shutil.copytree(source.run_dir, run.run_dir)
+    copy = dataclasses.replace(plan, results_dir=tmp_path / "results")
+    out = copy.results_dir / run.export_key
+    assert study.export_run(copy, run) and (out / "eval" / "results.json").is_file()
+    final = run.run_dir / "checkpoints" / "final.pt"  # the run trained on (extended): its evaluation is stale
+    later = (run.run_dir / "eval" / "results.json").stat().st_mtime + 10
+    os.utime(final, (later, later))
+    assert study.eval_state(copy, run) == "stale"
+    assert study.export_run(copy, run) and not (out / "eval").exists()
+    assert (out / "curve.csv").is_file() and (out / "summary.json").is_file()
 
 
 def test_report_only_rebuilds_the_report_from_results_alone(tiny_study, tmp_path):
