@@ -1,5 +1,5 @@
 # The paper's study at laptop scale: python -m trifinger_mj.study small   (--dry-run lists it, --status)
-# Every comparison of Wang and Jin's section 5 on the three target tasks, 3 seeds each, in about 4.5 hours
+# Every comparison of Wang and Jin's section 5 on the three target tasks, 3 seeds each, in about 5.5 hours
 # on a 2-core laptop (two one-thread jobs side by side); it resumes, so it may span several sittings. It
 # writes runs/study/small/, results/small/ (kept in the repository) and docs/study.md.
 #
@@ -13,15 +13,16 @@
 # - evaluations during training every 10 k steps on 10 episodes of the target task: a target-task curve
 #   for curricula too (their training curve shows the easier stage first).
 #
-# Budgets (env steps) and the wall-time arithmetic, measured on this study's first runs: a population of
-# 3 seeds in one one-thread process trains about 125 env steps/s per member (evaluations during training
-# included), 2 such processes side by side:
+# Budgets (env steps) and the wall-time arithmetic, measured on this study's first runs (2026-12-17): a
+# population of 3 seeds in one one-thread process trains about 100 env steps/s per member (300/s per
+# process, evaluations during training included: size/whole took 25 min for its 3 x 150 k), with 2 such
+# processes side by side:
 #   pre-training  fixed push  3 seeds x 200 k =   600 k   (the quickstart's curves cross 0.9 at 175-330 k)
 #                 grasp       3 seeds x  20 k =    60 k   (a tenth of the fixed push, as in the paper)
 #   target tasks  size 7 + goal 9 + mass 7 = 23 conditions x 3 seeds = 69 runs x 150 k = 10,350 k
-#   training      11,010 k / (2 x 3 x 125/s)                               = about 4 h 05 min
-#   final evaluation 69 x 2 splits + 6 x 1 split, 100 episodes x 125 steps  = 1.8 M steps, about 10 min
-#   total about 4 h 20 min (--dry-run prints the estimate from the same model; --status the time left from
+#   training      11,010 k / (2 x 300/s)                                   = about 5 h 05 min
+#   final evaluation 69 x 2 splits + 6 x 1 split, 100 episodes, about 20 s per run = 13 min
+#   total about 5 h 20 min (--dry-run prints the estimate from the same model; --status the time left from
 #   the measured rate). A job starts as soon as what it fine-tunes from has finished, so the other core
 #   trains the baselines and curricula while the fixed push pre-trains.
 # Why 150 k on the target tasks: at 100 k the from-scratch baselines (3 seeds, 100 episodes) reached only
@@ -108,7 +109,7 @@ report:
   steps_margin: 0.1        # the same for time to threshold, as a fraction of the budget
   early_fraction: 0.3      # "helps early": the curve's mean over the first 30 % of the budget
 rate:                      # assumed until runs of this study have measured it
-  steps_per_s: 270          # a one-thread single run beside another job (3 x 125/s in a population, / 1.4)
+  steps_per_s: 215          # a one-thread single run beside another job (3 x 100/s in a population, / 1.4)
   eval_steps_per_s: 1000
   population_speedup: 1.4
   startup_s: 10
