@@ -509,9 +509,20 @@ def test_report_verdicts_on_synthetic_curves(synthetic):
     assert "charged" in " ".join(results["11"].lines)  # charged and uncharged for pre-training steps
 
 
+def test_fine_tuning_figures_split_within_from_across_task_deterministically():
+    s = study.load_study(SMALL)  # 2 conditions start from each pre-training: the tie goes to `fixed`, declared first
+    assert study_report.finetune_groups(s, "size") == (["whole", "policy"], [])
+    assert study_report.finetune_groups(s, "goal") == (["whole", "policy"], ["across_whole", "across_policy"])
+
+
 def test_report_is_written_with_figures_and_rows_for_every_claim(synthetic, tmp_path):
     root, s = synthetic
+    (tmp_path / "images").mkdir()
+    for stale in ("study_size_across.png", "study_paper_goal_best.png"):  # an earlier report's; another study's
+        (tmp_path / "images" / stale).write_bytes(b"png")
     path = study_report.build_report(s, root / "results", tmp_path)
+    assert not (tmp_path / "images" / "study_size_across.png").exists()  # no longer drawn: removed
+    assert (tmp_path / "images" / "study_paper_goal_best.png").exists()  # not this report's: kept
     text = path.read_text()
     assert path.name == "study.md"
     assert "Left out, trained to another budget: scratch/seed=3 (25,000 env steps)." in text

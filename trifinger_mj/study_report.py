@@ -368,6 +368,9 @@ def _write_png(figure_fn, path: Path) -> bool:
     return True
 
 
+FIGURE_KINDS = ("finetune", "across", "curriculum", "best", "evaluation")  # <report>_<task>_<kind>.png
+
+
 def figures(study, tasks: dict[str, TaskData], docs_dir: Path) -> dict[str, list[tuple[str, str]]]:
     """Per task, the figures drawn: (caption, path relative to docs_dir)."""
     out: dict[str, list[tuple[str, str]]] = {}
@@ -386,9 +389,8 @@ def figures(study, tasks: dict[str, TaskData], docs_dir: Path) -> dict[str, list
             if _write_png(lambda p: analyze.plot_curves(runs, window, metric, p), path):
                 drawn.append((caption, f"images/{path.name}"))
 
-        fine = [baseline, *[c for c in strategy_members(study, "fine-tuning", task)
-                            if study.conditions[c].source == _within_source(study)]]
-        across = [c for c in strategy_members(study, "fine-tuning", task) if c not in fine]
+        within, across = finetune_groups(study, task)
+        fine = [baseline, *within]
         curves(fine, "finetune", f"{TASK_TITLES[task]}: fine-tuning from the fixed push against learning from "
                                  "scratch (Figs 5-7)")
         if across:
@@ -409,13 +411,24 @@ def figures(study, tasks: dict[str, TaskData], docs_dir: Path) -> dict[str, list
                               "agents, each strategy's best condition (the paper's evaluation figure)",
                               f"images/{path.name}"))
         out[task] = drawn
+    # figures of an earlier report that this one no longer draws would otherwise linger beside it
+    kept = {Path(rel).name for drawn in out.values() for _, rel in drawn}
+    for task in study.tasks:
+        for kind in FIGURE_KINDS:
+            stale = images / f"{prefix}_{task}_{kind}.png"
+            if stale.name not in kept:
+                stale.unlink(missing_ok=True)
     return out
 
 
-def _within_source(study) -> str | None:
-    """The pre-training run most fine-tuning conditions start from (the fixed push)."""
+def finetune_groups(study, task: str) -> tuple[list[str], list[str]]:
+    """The task's fine-tuning conditions, split into within-task (from the pre-training most conditions start
+    from, the fixed push; a tie goes to the one the study declares first) and across-task (the others)."""
     sources = [c.source for c in study.conditions.values() if c.source]
-    return max(set(sources), key=sources.count) if sources else None
+    within_source = max(study.pretrain, key=sources.count) if sources else None
+    members = strategy_members(study, "fine-tuning", task)
+    within = [c for c in members if study.conditions[c].source == within_source]
+    return within, [c for c in members if c not in within]
 
 
 # ----------------------------------------------------------------------------------------------------------
