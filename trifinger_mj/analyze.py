@@ -215,7 +215,9 @@ def _ci(value: tuple[float, float, float], digits: int = 3) -> str:
     return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
-def plot_curves(runs: list[Run], window: int, metric: str, path: Path, points: int = 200) -> None:
+def plot_curves(runs: list[Run], window: int, metric: str, path: Path, points: int = 200,
+                colors: dict[str, str] | None = None) -> None:
+    """Mean curve and 95 % band per condition; `colors` fixes a condition's colour across figures."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -226,7 +228,7 @@ def plot_curves(runs: list[Run], window: int, metric: str, path: Path, points: i
     for run in runs:
         conditions.setdefault(run.condition, []).append(run)
     for index, (condition, group) in enumerate(sorted(conditions.items())):
-        color = f"C{index % 10}"
+        color = (colors or {}).get(condition, f"C{index % 10}")
         grid = np.linspace(max(r.steps[0] for r in group), min(r.steps[-1] for r in group), points)
         curves = np.array([metrics.on_grid(r.steps, r.values, grid, window) for r in group])
         mean = np.nanmean(curves, axis=0)

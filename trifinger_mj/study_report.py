@@ -378,6 +378,7 @@ def figures(study, tasks: dict[str, TaskData], docs_dir: Path) -> dict[str, list
     baseline = study.report["baseline"]
     prefix = study.report_name
     images = Path(docs_dir) / "images"
+    colors = {name: f"C{index % 10}" for index, name in enumerate(study.conditions)}  # the same in every figure
     for task, data in tasks.items():
         drawn = []
 
@@ -386,7 +387,7 @@ def figures(study, tasks: dict[str, TaskData], docs_dir: Path) -> dict[str, list
             if len({r.condition for r in runs}) < 1:
                 return
             path = images / f"{prefix}_{task}_{kind}.png"
-            if _write_png(lambda p: analyze.plot_curves(runs, window, metric, p), path):
+            if _write_png(lambda p: analyze.plot_curves(runs, window, metric, p, colors=colors), path):
                 drawn.append((caption, f"images/{path.name}"))
 
         within, across = finetune_groups(study, task)
