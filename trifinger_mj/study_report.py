@@ -384,7 +384,7 @@ def figures(study, tasks: dict[str, TaskData], docs_dir: Path) -> dict[str, list
 
         def curves(names: list[str], kind: str, caption: str) -> None:
             runs = [r for n in dict.fromkeys(names) if n for r in data.runs.get(n, [])]
-            if len({r.condition for r in runs}) < 1:
+            if not runs:
                 return
             path = images / f"{prefix}_{task}_{kind}.png"
             if _write_png(lambda p: analyze.plot_curves(runs, window, metric, p, colors=colors), path):
