@@ -24,7 +24,8 @@
 #   final evaluation 69 x 2 splits + 6 x 1 split, 100 episodes, about 20 s per run = 13 min
 #   total about 5 h 20 min (--dry-run prints the estimate from the same model; --status the time left from
 #   the measured rate). A job starts as soon as what it fine-tunes from has finished, so the other core
-#   trains the baselines and curricula while the fixed push pre-trains.
+#   trains the baselines and curricula while the fixed push pre-trains. The full run (2026-12-17) took
+#   15-25 min per condition depending on the machine's load: about 3.5-5.5 h straight.
 # Why 150 k on the target tasks: at 100 k the from-scratch baselines (3 seeds, 100 episodes) reached only
 # 0.01-0.11 on random size, 0.14-0.25 on random goal and 0.10-0.28 on random mass, too near the floor to
 # tell strategies apart; 200 k would not fit the 6 hours. Random size uses the paper's text's range, edges
