@@ -13,7 +13,10 @@ seed: 0
 total_steps: 200000         # env steps on the target task (pre-training runs are separate runs)
 checkpoint_every: 20000     # env steps; a killed run loses at most this much
 log_every: 1000             # env steps between console lines and TensorBoard losses
-save_replay: false          # also checkpoint the replay buffer (large: see docs/agent.md)
+save_replay: true           # checkpoint the replay buffer too, so a resumed or extended run goes on exactly
+                            # (4 x (2 x 56 + 9 + 2) = 492 bytes a transition: 98 MB at 200 k; docs/agent.md)
+stop_at: null               # e.g. 0.9: end once an evaluation, confirmed on stop_episodes held-out episodes, reaches it
+stop_episodes: 100
 torch_threads: 1            # per job; one is best on 2 cores with an env stepping beside it
 quiet: false
 population: 1               # K > 1: seeds seed..seed+K-1 in one process, one batched update, one folder each
@@ -39,4 +42,5 @@ hydra:
         # source is named by a short tag instead: run_dirname in trifinger_mj/train.py).
         # total_steps too: a larger one extends the run in its folder.
         exclude_keys: [seed, transfer.source, out_dir, torch_threads, quiet, log_every, checkpoint_every,
-                       save_replay, agent.device, hydra.launcher.n_jobs, total_steps, population]
+                       save_replay, agent.device, hydra.launcher.n_jobs, total_steps, population, stop_at,
+                       stop_episodes]

@@ -146,7 +146,7 @@ def _tensorboard_steps(run_dir, tag):
 
 
 def test_resume_without_replay_refills_before_updating(tmp_path, monkeypatch):
-    config = tiny_config()
+    config = tiny_config(save_replay=False)
     _interrupt_at(monkeypatch, 200)
     with pytest.raises(SystemExit):
         train(config, tmp_path)

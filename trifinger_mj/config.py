@@ -80,9 +80,11 @@ class TrainConfig:
     total_steps: int = 20_000
     checkpoint_every: int = 10_000
     log_every: int = 1_000
-    save_replay: bool = False
+    save_replay: bool = True
     torch_threads: int = 1
     quiet: bool = False
+    stop_at: float | None = None  # end early once an evaluation and its confirmation reach this fractional success
+    stop_episodes: int = 100  # the confirmation's held-out episodes
 
     def __post_init__(self) -> None:
         check("", [
@@ -94,7 +96,13 @@ class TrainConfig:
             ("torch_threads", positive_int, "a positive integer"),
             ("save_replay", is_bool, "true or false"),
             ("quiet", is_bool, "true or false"),
+            ("stop_at", lambda v: v is None or (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 1),
+             "null or a fractional success in (0, 1]"),
+            ("stop_episodes", positive_int, "a positive integer"),
         ], lambda name: getattr(self, name))
+        if self.stop_at is not None and not self.eval.every:
+            raise ValueError(f"stop_at={self.stop_at} is checked at the evaluations during training, but eval.every=0; "
+                             "set eval.every (e.g. 20000) or stop_at=null")
         missing = [s for s in self.curriculum.stages if s not in self.task.stages]
         if missing:
             raise ValueError(
@@ -119,26 +127,40 @@ def config_from_dict(cfg: Mapping[str, Any]) -> TrainConfig:
         eval=EvalConfig(**cfg["eval"]),
         **{key: cfg[key] for key in ("seed", "total_steps", "checkpoint_every", "log_every", "save_replay",
                                      "torch_threads", "quiet")},
+        # Absent from the configs of runs made before they existed.
+        stop_at=cfg.get("stop_at"), stop_episodes=cfg.get("stop_episodes", 100),
     )
 
 
 # Settings a resumed run may change. All but total_steps leave what is learned alone; total_steps extends the
 # run, and where the learning rate falls to lr_final or switch_at is left to split the run evenly, those
 # schedules are spread over the new length from then on.
-RUNTIME_SETTINGS = ("total_steps", "checkpoint_every", "log_every", "save_replay", "torch_threads", "quiet",
-                    "agent.device")
+RUNTIME_SETTINGS = ("total_steps", "stop_at", "stop_episodes", "checkpoint_every", "log_every", "save_replay",
+                    "torch_threads", "quiet", "agent.device")
 
 
-def changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str = "") -> list[str]:
+def changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str = "",
+                     defaults: Mapping[str, Any] | None = None) -> list[str]:
+    """The settings that differ between a saved run config and the current one, run-time ones aside. A
+    setting absent from the saved config (it was saved by code that predates it) counts as its default."""
+    defaults = _setting_defaults() if defaults is None else defaults
     changed = []
     for key in sorted(saved.keys() | current.keys()):
         name = f"{prefix}{key}"
-        a, b = saved.get(key), current.get(key)
+        a, b = saved.get(key, defaults.get(key)), current.get(key)
         if isinstance(a, Mapping) and isinstance(b, Mapping):
-            changed += changed_settings(a, b, f"{name}.")
+            nested = defaults.get(key)
+            changed += changed_settings(a, b, f"{name}.", nested if isinstance(nested, Mapping) else {})
         elif a != b and name not in RUNTIME_SETTINGS:
             changed.append(f"{name}: {a!r} -> {b!r}")
     return changed
+
+
+def _setting_defaults() -> dict[str, Any]:
+    """Every field's default, as config_to_dict writes them (the task has none: it is always saved whole)."""
+    sections = {"curriculum": CurriculumConfig(), "transfer": TransferConfig(), "agent": SACConfig(), "eval": EvalConfig()}
+    top = {f.name: f.default for f in dataclasses.fields(TrainConfig) if f.default is not dataclasses.MISSING}
+    return {**top, **{name: dataclasses.asdict(value) for name, value in sections.items()}}
 
 
 def config_to_dict(config: TrainConfig) -> dict[str, Any]:

@@ -19,7 +19,8 @@ from trifinger_mj.sim import (
     REST_JOINT_POSITIONS,
     TriFingerSim,
 )
-from trifinger_mj.task import AABB, SUCCESS_THRESHOLD, GraspReward, Observer, PushReward, aabb, make_task, overlap
+from trifinger_mj.task import (AABB, SUCCESS_THRESHOLD, GraspReward, GraspTask, Observer, PushReward, aabb, make_task,
+                               overlap)
 
 CONTEXT_VARIABLES = ("block_mass", "block_friction", "floor_friction")
 MAX_RESAMPLES = 10  # CausalWorld retries an infeasible intervention 5 times; samplers here draw up to 10
@@ -103,6 +104,7 @@ class TriFingerEnv(gym.Env):
         if unknown:
             raise ValueError(f"observe_context: unknown {unknown}; allowed: {list(CONTEXT_VARIABLES)}")
         self.task = make_task(task, reward)
+        self._grasp = isinstance(self.task, GraspTask)  # its measures go into every step's info
         self.sim = TriFingerSim(skip_frame, max_target_step=max_target_step)
         self.space = iv.as_space(intervention_space, "space")
         self.tie_goal_size = tie_goal_size
@@ -191,6 +193,8 @@ class TriFingerEnv(gym.Env):
         info = {"fractional_success": fractional, "iou": iou, "success": fractional > SUCCESS_THRESHOLD}
         for name, value in terms.items():
             info[f"reward_{name}"] = value
+        if self._grasp:
+            info.update(self.task.measures(self.sim))
         return observation, reward, False, self._steps >= self.max_episode_steps, info
 
     def do_intervention(self, values: Mapping[str, Any]) -> dict[str, np.ndarray]:

@@ -15,9 +15,10 @@ import numpy as np
 from trifinger_mj.checks import check, is_finite, non_negative_int, positive_int
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.sim import REST_JOINT_POSITIONS
-from trifinger_mj.task import goal_distance, relative_angle
+from trifinger_mj.task import GRASP_MAX_DISPLACEMENT, LIFT_HEIGHT, goal_distance, relative_angle
 
 Policy = Callable[[np.ndarray], np.ndarray]
+GRASP_MEASURES = ("grasp_success", "tips_on_block", "enclosed_share", "lift_seconds", "lift_max", "block_displacement")
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,7 @@ def run_episode(policy: Policy, env: TriFingerEnv, seed: int, start_pose: np.nda
     options = None if start_pose is None else {"interventions": {"joint_positions": start_pose}}
     obs, info = env.reset(seed=seed, options=options)
     total, fractional_sum, steps, done = 0.0, 0.0, 0, False
+    enclosed_steps, lifted_steps, lift_max = 0, 0, 0.0  # the grasp task's measures (GraspTask.measures)
     if on_step is not None:
         on_step(episode, 0)
     while not done:
@@ -79,17 +81,31 @@ def run_episode(policy: Policy, env: TriFingerEnv, seed: int, start_pose: np.nda
         fractional_sum += info["fractional_success"]
         steps += 1
         done = terminated or truncated
+        if "tips_on_block" in info:
+            enclosed_steps += info["tips_on_block"] == 3
+            lifted_steps += info["block_lift"] > LIFT_HEIGHT
+            lift_max = max(lift_max, info["block_lift"])
         if trace is not None:
             trace.append({"episode": episode, "step": steps, **trace_row(env, steps, reward, info)})
         if on_step is not None:
             on_step(episode, steps)
-    return {
+    row = {
         "return": total,
         "fractional_success": info["fractional_success"],
         "mean_fractional_success": fractional_sum / steps,
         "success": float(info["success"]),
         "iou": info["iou"],
     }
+    if "tips_on_block" in info:
+        row.update({
+            "grasp_success": float(info["tips_on_block"] == 3 and info["block_displacement"] < GRASP_MAX_DISPLACEMENT),
+            "tips_on_block": info["tips_on_block"],  # at the end
+            "enclosed_share": enclosed_steps / steps,  # of the steps with all three fingertips on the block
+            "lift_seconds": lifted_steps * env.dt,
+            "lift_max": lift_max,
+            "block_displacement": info["block_displacement"],
+        })
+    return row
 
 
 def start_sensitivity(policy: Policy, env: TriFingerEnv, scales: list[float], episodes: int,
@@ -166,7 +182,8 @@ def settle_times(trace: list[dict[str, float]], tolerance: float = 0.01) -> list
 def summarize(rows: list[dict[str, float]]) -> dict[str, float]:
     """Mean and standard deviation over episodes of every per-episode measure."""
     summary: dict[str, float] = {"episodes": float(len(rows))}
-    for key in ("return", "fractional_success", "mean_fractional_success", "success", "iou"):
+    grasp = [key for key in GRASP_MEASURES if rows and key in rows[0]]
+    for key in ("return", "fractional_success", "mean_fractional_success", "success", "iou", *grasp):
         values = np.array([row[key] for row in rows], dtype=float)
         summary[f"{key}_mean"] = float(values.mean())
         summary[f"{key}_std"] = float(values.std())

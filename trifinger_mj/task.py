@@ -18,6 +18,13 @@ OBSERVATION_SIZE = 56
 BLOCK_TYPE_ID = 1.0
 GOAL_TYPE_ID = 20.0
 SUCCESS_THRESHOLD = 0.9  # fractional success above which an episode counts as solved
+# What the grasp measures count (GraspTask.measures): a fingertip sphere (radius 9.5 mm) touches the block
+# when its centre is within TOUCH_DISTANCE of the block's surface, 5 mm of slack; the block is lifted when
+# its lowest corner is LIFT_HEIGHT above the table; a grasp holds when all three touch at the episode's end
+# and the block moved less than GRASP_MAX_DISPLACEMENT from where it started (Eqn 3 pays for exactly that).
+TOUCH_DISTANCE = 0.0145
+LIFT_HEIGHT = 0.01
+GRASP_MAX_DISPLACEMENT = 0.02
 
 
 def observation_bounds(episode_seconds: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
@@ -196,6 +203,17 @@ class GraspTask:
     def reset(self, sim: TriFingerSim) -> None:
         self._fingertip_distance = fingertip_distance(sim)
         self._block_position = sim.block_position.copy()
+        self._start_position = sim.block_position.copy()
+
+    def measures(self, sim: TriFingerSim) -> dict[str, float]:
+        """What a grasp looks like, for evaluation (not paid): fingertips touching the block, the block's
+        lift above the table and how far it moved since the episode began."""
+        local = (sim.fingertip_positions - sim.block_position) @ sim.block_rotation  # in the block's frame
+        outside = np.maximum(np.abs(local) - 0.5 * sim.block_size, 0.0)
+        touching = int((np.linalg.norm(outside, axis=1) <= TOUCH_DISTANCE).sum())
+        lowest = aabb(sim.block_position, sim.block_rotation, sim.block_size)[0][2]
+        return {"tips_on_block": float(touching), "block_lift": lowest - FLOOR_HEIGHT,
+                "block_displacement": math.dist(sim.block_position.tolist(), self._start_position.tolist())}
 
     def reward(self, sim: TriFingerSim, fractional: float, iou: float, dt: float) -> tuple[float, dict[str, float]]:
         w = self.weights
@@ -209,6 +227,69 @@ class GraspTask:
         self._fingertip_distance = tips
         self._block_position[:] = block
         return terms["distance"] + terms["block_motion"] + terms["approach"], terms
+
+
+def reward_from_observations(task: PushTask | GraspTask, observer: Observer, obs: np.ndarray, next_obs: np.ndarray,
+                             dt: float) -> np.ndarray:
+    """The reward `task` pays for each transition obs -> next_obs ([N, obs_dim] arrays), from the observations
+    alone: the same terms as its ``reward``, whose "previous" values are the state before the step. It relabels
+    a transfer source's replay buffer with a target task's reward (transfer.replay). Positions are known up to
+    the observation's floor offset, which every term cancels (distances and the overlap are translation-free).
+    """
+    before, after = _observed_state(observer, obs), _observed_state(observer, next_obs)
+    tips_before, tips_after = _tip_distance(before), _tip_distance(after)
+    if isinstance(task, GraspTask):
+        w = task.weights
+        motion = np.linalg.norm(after["block_position"] - before["block_position"], axis=1)
+        return dt * (-w.distance * tips_after - w.block_motion * motion - w.approach * (tips_after - tips_before))
+    w = task.weights
+    goal_before = np.linalg.norm(before["goal_position"] - before["block_position"], axis=1)
+    goal_after = np.linalg.norm(after["goal_position"] - after["block_position"], axis=1)
+    fractional, iou = _observed_overlap(after)
+    measure = fractional if w.success_measure == "fractional" else iou
+    return dt * (w.fingertips * (tips_before - tips_after) + w.block_to_goal * (goal_before - goal_after)
+                 + w.orientation * (_observed_angle(before) - _observed_angle(after)) + w.success * measure)
+
+
+def _observed_state(observer: Observer, obs: np.ndarray) -> dict[str, np.ndarray]:
+    """The raw (un-normalized) quantities of a batch of observations, by name (quaternions as wxyz)."""
+    scale, offset = observer._scale[:OBSERVATION_SIZE], observer._offset[:OBSERVATION_SIZE]
+    raw = (np.asarray(obs, dtype=np.float64)[:, :OBSERVATION_SIZE] - offset) / np.where(scale == 0, 1.0, scale)
+    xyzw_to_wxyz = [3, 0, 1, 2]
+    return {"tips": raw[:, 19:28].reshape(-1, 3, 3), "block_size": raw[:, 29:32], "block_position": raw[:, 32:35],
+            "block_quat": raw[:, 35:39][:, xyzw_to_wxyz], "goal_size": raw[:, 46:49],
+            "goal_position": raw[:, 49:52], "goal_quat": raw[:, 52:56][:, xyzw_to_wxyz]}
+
+
+def _tip_distance(state: dict[str, np.ndarray]) -> np.ndarray:
+    return np.linalg.norm((state["tips"] - state["block_position"][:, None, :]).reshape(-1, 9), axis=1)
+
+
+def _observed_angle(state: dict[str, np.ndarray]) -> np.ndarray:
+    w = np.abs(np.einsum("ij,ij->i", state["goal_quat"], state["block_quat"]))
+    return 2.0 * np.arccos(np.minimum(w, 1.0))
+
+
+def _rotation_matrices(quat_wxyz: np.ndarray) -> np.ndarray:
+    q = quat_wxyz / np.linalg.norm(quat_wxyz, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], 1)
+
+
+def _observed_overlap(state: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """`overlap` of the block's and goal's AABBs for a batch of observed states."""
+    def box(position: np.ndarray, quat: np.ndarray, size: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        extent = np.einsum("nij,nj->ni", np.abs(_rotation_matrices(quat)), 0.5 * size)
+        return position - extent, position + extent
+    (b_low, b_high) = box(state["block_position"], state["block_quat"], state["block_size"])
+    (g_low, g_high) = box(state["goal_position"], state["goal_quat"], state["goal_size"])
+    intersection = np.prod(np.maximum(np.minimum(b_high, g_high) - np.maximum(b_low, g_low), 0.0), axis=1)
+    goal_volume, block_volume = np.prod(g_high - g_low, axis=1), np.prod(b_high - b_low, axis=1)
+    return intersection / goal_volume, intersection / (goal_volume + block_volume - intersection)
 
 
 def relative_angle(sim: TriFingerSim) -> float:

@@ -37,15 +37,17 @@ import yaml
 from trifinger_mj.agent import RESUME, SAC, ReplayBuffer, load, save
 from trifinger_mj.agent.checkpoint import read_extra
 from trifinger_mj.agent.population import Population
-from trifinger_mj.agent.replay import Batch
+from trifinger_mj.agent.replay import Batch, MixedReplay
 from trifinger_mj.config import TrainConfig, changed_settings, config_to_dict
 from trifinger_mj.curriculum import Curriculum
 from trifinger_mj.env import PhysicsError
 from trifinger_mj.evaluation import run_episodes, summarize
 from trifinger_mj.run_lock import RunLock
 from trifinger_mj.run_log import RunLog
-from trifinger_mj.transfer import apply_transfer
+from trifinger_mj.task import reward_from_observations
+from trifinger_mj.transfer import apply_transfer, load_source_replay
 
+CONFIRM_SEED_OFFSET = 5_000  # stop_at's confirmation episodes: eval.seed + this on (the study's final ones: 20000)
 RECENT_EPISODES = 20  # episodes in the console's and TensorBoard's rolling success rate
 EXIT_CODE_PREEMPTED = 143  # 128 + SIGTERM: the scheduler may requeue the job
 
@@ -66,11 +68,14 @@ class Progress:
     episodes: int = 0
     update_credit: float = 0.0
     warmup_until: int = 0  # no updates before this env step
+    critic_warmup_until: int = 0  # critic-only updates before this env step (transfer.critic_warmup)
     last_eval: int = 0
     last_checkpoint: int = 0
     wall_time: float = 0.0
     best_eval: float = -1.0
     best_eval_step: int = 0
+    source_replay_rng: Any = None  # the transfer source buffer's sampler state (a uint8 tensor), for resume
+    stopped: dict | None = None  # why the run ended before total_steps (stop_at), else None
 
 
 class Run:
@@ -99,11 +104,14 @@ class Run:
             return None
         self.check_finished_settings()
         summary = json.loads(self.summary_path.read_text())
-        if summary["env_steps"] >= self.config.total_steps:
+        stopped, stop_at = summary.get("stopped"), self.config.stop_at
+        stopped_by_rule = bool(stopped) and stop_at is not None and stopped["confirm"]["fractional_success_mean"] >= stop_at
+        if stopped_by_rule or summary["env_steps"] >= self.config.total_steps:
             if not self.config.quiet:
                 asked = "" if summary["env_steps"] == self.config.total_steps else \
                     f" (asked for {self.config.total_steps:,})"
-                print(f"{self.run_dir} already finished at {summary['env_steps']:,} env steps{asked}; nothing to do")
+                why = f" by stop_at={stop_at}" if stopped_by_rule else ""
+                print(f"{self.run_dir} already finished at {summary['env_steps']:,} env steps{why}{asked}; nothing to do")
             return summary
         self.summary_path.unlink()  # extended: unfinished until it reaches the new total_steps
         self.final.unlink()
@@ -141,9 +149,19 @@ class Run:
             resumed_from = self.progress.env_steps
         else:
             self.transfer_info = apply_transfer(self.agent, config.transfer)
+            if self.transfer_info["mode"] != "none":
+                self.progress.critic_warmup_until = cfg.learning_starts + config.transfer.critic_warmup
+                if config.transfer.zero_shot_episodes:
+                    self.transfer_info["zero_shot"] = self._evaluate_agent(config.transfer.zero_shot_episodes,
+                                                                           config.eval.seed)
             resumed_from = 0
             # A fresh start: whatever an attempt killed before its first checkpoint logged is void.
             shutil.rmtree(self.run_dir / "tb", ignore_errors=True)
+        self.sampler: ReplayBuffer | MixedReplay = self.buffer
+        if self.transfer_info["mode"] != "none" and config.transfer.replay:
+            self.sampler = MixedReplay(self.buffer, self._source_replay(), config.transfer.replay_fraction)
+            if self.progress.source_replay_rng is not None:
+                self.sampler.offline.generator.set_state(self.progress.source_replay_rng)
         # Uniform warm-up actions only for a fresh agent: a transferred or resumed policy collects its own.
         self.policy_warmup = (self.transfer_info["mode"] != "none" and config.transfer.warmup_with_policy) \
             or resumed_from > 0
@@ -159,12 +177,41 @@ class Run:
                 self.log.message(f"{self.transfer_info['mode']} transfer from {self.transfer_info['checkpoint']}")
         for note in notes:
             self.log.message(note)
+        if "zero_shot" in self.transfer_info and not resumed_from:
+            zero_shot = self.transfer_info["zero_shot"]
+            self.log.evaluations.write({"env_step": 0, "stage": self.curriculum.stage, **zero_shot})
+            self.log.message(f"  zero-shot on {self.target_stage}: fractional success "
+                             f"{zero_shot['fractional_success_mean']:.3f}, success rate {zero_shot['success_mean']:.2f} "
+                             f"({int(zero_shot['episodes'])} episodes before any update)")
+        if isinstance(self.sampler, MixedReplay):
+            share = "uniform over both" if config.transfer.replay_fraction is None else \
+                f"{config.transfer.replay_fraction:.0%} of every batch"
+            self.log.message(f"  sampling the source's {len(self.sampler.offline):,} transitions beside the new ({share})")
         self.recent: deque[tuple[float, bool]] = deque(maxlen=RECENT_EPISODES)
         self.last_eval: dict[str, float] = {}
         self.episode_return, self.fractional_sum, self.episode_length = 0.0, 0.0, 0
         self.obs, _ = self.env.reset()
         self.started = time.monotonic() - self.progress.wall_time
         self._updates_at_log, self._time_at_log = self.agent.num_updates, time.monotonic()
+
+    def _source_replay(self) -> ReplayBuffer:
+        """The transfer source's replay buffer, relabelled with this task's reward where the source's differs."""
+        config = self.config
+        checkpoint = Path(self.transfer_info["checkpoint"])
+        source = read_extra(checkpoint)["config"]
+        if source["agent"]["timeout_as_terminal"] != config.agent.timeout_as_terminal:
+            raise ValueError(f"transfer.replay: the source {checkpoint} masked time-outs with timeout_as_terminal="
+                             f"{source['agent']['timeout_as_terminal']}, this run with {config.agent.timeout_as_terminal}; "
+                             "its stored transitions would bootstrap differently: set transfer.replay=false")
+        same_reward = all(source["task"]["env"].get(k) == config.task.env.get(k) for k in ("task", "reward"))
+        env = self.env
+
+        def relabel(obs: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
+            return reward_from_observations(env.task, env._observer, obs, next_obs, env.dt)
+
+        seed = int(np.random.SeedSequence([config.seed, 2]).generate_state(1)[0])
+        return load_source_replay(checkpoint, self.agent.device, config.agent.timeout_as_terminal,
+                                  None if same_reward else relabel, seed)
 
     def _resume(self) -> list[str]:
         config, cfg = self.config, self.config.agent
@@ -175,6 +222,7 @@ class Run:
                              "resume it with its own settings or train into another out_dir")
         extra = load(self.latest, self.agent, RESUME).extra
         self.progress = Progress(**extra["loop"])
+        self.progress.stopped = None  # a stopped run resumed is one extended past its stop (finished_summary)
         self.curriculum.load_state_dict(extra["curriculum"])
         self.transfer_info = extra["transfer"]
         self.env.action_space.np_random.bit_generator.state = extra["rng"]["warmup"]
@@ -197,7 +245,7 @@ class Run:
 
     @property
     def done(self) -> bool:
-        return self.progress.env_steps >= self.config.total_steps
+        return self.progress.env_steps >= self.config.total_steps or self.progress.stopped is not None
 
     def warmup_action(self) -> np.ndarray | None:
         """A uniform action from the env's action space during a fresh agent's warm-up, else None."""
@@ -225,6 +273,10 @@ class Run:
     def ready_to_learn(self) -> bool:
         """Past the warm-up, with a batch's worth of transitions."""
         return self.progress.env_steps >= self.progress.warmup_until and len(self.buffer) >= self.config.agent.batch_size
+
+    def actor_frozen(self) -> bool:
+        """In a transfer's critic warm-up: updates train the critic alone."""
+        return self.progress.env_steps < self.progress.critic_warmup_until
 
     def due_updates(self) -> int:
         """How many gradient updates this env step earns (SACConfig.updates_per_step); 0 in the warm-up."""
@@ -291,7 +343,7 @@ class Run:
             self.log.stage(step, self.curriculum.stage_name)
             self.log.message(f"  curriculum: stage {self.curriculum.stage_name} from env step {step:,}")
         if self.config.eval.every and step - progress.last_eval >= self.config.eval.every:
-            self.evaluate()
+            self.stop_if_reached(self.evaluate())
         progress.wall_time = time.monotonic() - self.started
         if step - progress.last_checkpoint >= self.config.checkpoint_every or stop_signal:
             self.save_checkpoint(self.latest)
@@ -302,13 +354,33 @@ class Run:
         self.obs, _ = self.env.reset()
         return False
 
+    def _evaluate_agent(self, episodes: int, seed: int) -> dict[str, float]:
+        """The deterministic policy on `episodes` episodes of the target stage from `seed` on."""
+        self.sync_agent()
+        rows = run_episodes(lambda o: self.agent.act(o, deterministic=True), self.eval_env, episodes, seed,
+                            self.config.eval.initial_joint_noise)
+        return summarize(rows)
+
+    def stop_if_reached(self, result: Mapping[str, float]) -> None:
+        """stop_at: an evaluation at or above it is confirmed on stop_episodes held-out episodes; if the
+        confirmation holds too, the run ends here and its final checkpoint is this agent."""
+        config, step = self.config, self.progress.env_steps
+        if config.stop_at is None or result["fractional_success_mean"] < config.stop_at:
+            return
+        seed = config.eval.seed + CONFIRM_SEED_OFFSET
+        confirm = self._evaluate_agent(config.stop_episodes, seed)
+        reached = confirm["fractional_success_mean"] >= config.stop_at
+        self.log.message(f"  stop_at={config.stop_at}: confirmation at {step:,} on {config.stop_episodes} episodes "
+                         f"(seeds from {seed}): {confirm['fractional_success_mean']:.3f}"
+                         f"{'; stopping here' if reached else '; going on'}")
+        if reached:
+            self.progress.stopped = {"reason": f"stop_at={config.stop_at} reached", "env_step": step,
+                                     "stop_at": config.stop_at, "confirm_seed": seed, "confirm": dict(confirm)}
+
     def evaluate(self) -> dict[str, float]:
         """The deterministic policy on the target stage's evaluation episodes; keeps the best agent."""
-        self.sync_agent()
         config, step = self.config, self.progress.env_steps
-        rows = run_episodes(lambda o: self.agent.act(o, deterministic=True), self.eval_env, config.eval.episodes,
-                            config.eval.seed, config.eval.initial_joint_noise)
-        result = summarize(rows)
+        result = self._evaluate_agent(config.eval.episodes, config.eval.seed)
         self.log.evaluations.write({"env_step": step, "stage": self.curriculum.stage, **result})
         self.log.scalars(step, {f"eval/{k}": v for k, v in result.items() if k != "episodes"})
         self.log.message(f"  eval at {step:,}: fractional success {result['fractional_success_mean']:.3f}"
@@ -330,6 +402,10 @@ class Run:
             torch.save(self.buffer.state_dict(), tmp)
             tmp.replace(self.checkpoints / "replay.pt")
         progress = self.progress
+        if resume_point:  # stored as it will be after this save: a resumed run then checkpoints on schedule
+            progress.last_checkpoint = progress.env_steps
+        if isinstance(self.sampler, MixedReplay):
+            progress.source_replay_rng = self.sampler.offline.generator.get_state()
         save(path, self.agent, counters={"env_steps": progress.env_steps, "episodes": progress.episodes}, extra={
             "loop": dataclasses.asdict(progress), "curriculum": self.curriculum.state_dict(),
             "transfer": self.transfer_info,
@@ -337,8 +413,6 @@ class Run:
                     "env": self.env.np_random.bit_generator.state},
             "config": config_to_dict(self.config), "record": self.record,
         })
-        if resume_point:
-            progress.last_checkpoint = progress.env_steps
 
     def finish(self) -> dict[str, Any]:
         """The final evaluation, checkpoints and summary.json."""
@@ -351,7 +425,7 @@ class Run:
         summary = {"env_steps": progress.env_steps, "episodes": progress.episodes, "updates": self.agent.num_updates,
                    "wall_time_s": progress.wall_time, "stage_switches": self.curriculum.switches,
                    "curriculum_stages": list(self.config.curriculum.stages),
-                   "transfer": self.transfer_info, "final_eval": final_eval,
+                   "transfer": self.transfer_info, "final_eval": final_eval, "stopped": progress.stopped,
                    "best_eval": {"env_step": progress.best_eval_step, "fractional_success_mean": progress.best_eval}}
         tmp = self.summary_path.with_suffix(".json.tmp")  # a kill mid-write must not leave half a summary
         tmp.write_text(json.dumps(summary, indent=2))
@@ -409,8 +483,9 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
                     if updates:
                         if config.agent.lr_final is not None:
                             agent.set_learning_rate(run.learning_rate())
+                        agent.set_actor_frozen(run.actor_frozen())
                         for _ in range(updates):
-                            agent.update(run.buffer.sample(batch_size))
+                            agent.update(run.sampler.sample(batch_size))
                         run.spend_updates(updates)
                     if run.log_due():
                         run.log_progress(agent.metrics())
@@ -476,10 +551,12 @@ def _check_lockstep(configs: Sequence[TrainConfig]) -> None:
                                            ("agent.batch_size", c.agent.batch_size, first.agent.batch_size),
                                            ("agent.updates_per_step", c.agent.updates_per_step,
                                             first.agent.updates_per_step),
-                                           ("torch_threads", c.torch_threads, first.torch_threads)) if a != b]
+                                           ("torch_threads", c.torch_threads, first.torch_threads),
+                                           ("transfer.critic_warmup", c.transfer.critic_warmup,
+                                            first.transfer.critic_warmup)) if a != b]
         if differs:
             raise ValueError(f"population member {k} (seed={c.seed}) differs from member 0 in {differs}; members "
-                             "step in lockstep and must share the task, batch size, update rate and threads")
+                             "step in lockstep and must share the task, batch size, update rate, threads and critic warm-up")
 
 
 def _empty_batch(members: int, agent: SAC, batch_size: int) -> Batch:
@@ -529,10 +606,12 @@ def _population_loop(runs: list[Run], population: Population) -> None:
                 if updates:
                     if schedule:
                         population.set_learning_rates([run.learning_rate() for run in runs])
+                    # Members share transfer.critic_warmup (_check_lockstep), so they warm up together.
+                    population.set_actor_frozen(any(runs[k].actor_frozen() for k in active))
                     for _ in range(updates):
                         for k, run in enumerate(runs):
                             if len(run.buffer):  # a member stopped on its first step has nothing to sample
-                                run.buffer.sample_into(batch, k)
+                                run.sampler.sample_into(batch, k)
                         population.update(batch)
                     for k in active:
                         runs[k].spend_updates(updates)

@@ -1,11 +1,17 @@
 """Transfer: what a new run takes from an earlier one before it starts.
 
 - none:   a fresh agent;
-- whole:  actor, critic (and its target) and temperature, with fresh optimizers (the paper's Figure 2); a
-          run with a fixed temperature (``learn_alpha=False``) keeps its own;
+- whole:  actor, critic (and its target) and temperature (the paper's Figure 2); a run with a fixed
+          temperature (``learn_alpha=False``) keeps its own;
 - policy: the actor only; critic and temperature start fresh (Figure 3).
 The source is a run directory (its final checkpoint, else its latest) or a checkpoint file. Within-task
 transfer pre-trains on the fixed task; across-task transfer pre-trains on grasping.
+
+On top of the mode, what else comes along (TransferConfig; docs/training.md#transfer says what each does
+to the curves): the loaded networks' Adam state (``optimizer``), the temperature (``temperature``), a
+critic warm-up with the actor frozen (``critic_warmup``), and the source run's replay buffer, relabelled
+with this run's reward, sampled beside the new data (``replay``, ``replay_fraction``). All off, the
+settings are the paper's SB3 pipeline: load the parts and learn on fresh data.
 """
 
 from __future__ import annotations
@@ -13,9 +19,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from trifinger_mj.agent import POLICY_ONLY, SAC, WHOLE_MODEL, load
+import torch
+
+from trifinger_mj.agent import POLICY_ONLY, SAC, WHOLE_MODEL, ReplayBuffer, load
 from trifinger_mj.agent.checkpoint import read_extra
-from trifinger_mj.checks import check, is_bool
+from trifinger_mj.checks import check, is_bool, non_negative_int
 
 MODES = {"none": (), "whole": WHOLE_MODEL, "policy": POLICY_ONLY}
 CHECKPOINT_NAMES = ("final.pt", "latest.pt")
@@ -26,6 +34,12 @@ class TransferConfig:
     mode: str = "none"
     source: str | None = None  # a run directory or a checkpoint file
     warmup_with_policy: bool = True  # collect the first learning_starts steps with the loaded policy
+    optimizer: bool = False  # also the loaded networks' Adam moments and step counts
+    temperature: str | None = None  # "source" or "fresh"; None: whole takes the source's, policy starts fresh
+    critic_warmup: int = 0  # env steps of critic-only updates (actor and temperature frozen) once updates start
+    replay: bool = False  # the source run's replay buffer (checkpoints/replay.pt), relabelled with this reward
+    replay_fraction: float | None = 0.5  # share of every batch from the source's buffer; None: uniform over both
+    zero_shot_episodes: int = 100  # evaluate the loaded agent on the target task before any update (0: no)
 
     def __post_init__(self) -> None:
         # Types only: whether the source exists and holds a checkpoint is checked before a run trains
@@ -34,6 +48,13 @@ class TransferConfig:
             ("mode", lambda v: isinstance(v, str), f"one of {list(MODES)}"),
             ("source", lambda v: v is None or isinstance(v, str), "null or a path (a run directory or checkpoint file)"),
             ("warmup_with_policy", is_bool, "true or false"),
+            ("optimizer", is_bool, "true or false"),
+            ("temperature", lambda v: v in (None, "source", "fresh"), "null, 'source' or 'fresh'"),
+            ("critic_warmup", non_negative_int, "a non-negative integer number of env steps"),
+            ("replay", is_bool, "true or false"),
+            ("replay_fraction", lambda v: v is None or (isinstance(v, float) and 0.0 < v < 1.0),
+             "null (uniform over both buffers) or a number with 0 < replay_fraction < 1"),
+            ("zero_shot_episodes", non_negative_int, "a non-negative integer (0: no zero-shot evaluation)"),
         ], lambda name: getattr(self, name))
         if self.mode not in MODES:
             raise ValueError(f"transfer.mode={self.mode!r} is unknown; allowed: {list(MODES)}")
@@ -65,14 +86,25 @@ def resolve_source(source: str | Path, name: str = "transfer.source") -> Path:
     return path
 
 
+def transfer_parts(config: TransferConfig, learn_alpha: bool) -> tuple[str, ...]:
+    """The checkpoint parts a transfer loads: the mode's networks, the temperature as configured, and with
+    ``optimizer`` the Adam state of each loaded network."""
+    parts = [p for p in MODES[config.mode] if p != "log_alpha"]
+    temperature = config.temperature or ("source" if "log_alpha" in MODES[config.mode] else "fresh")
+    if temperature == "source" and learn_alpha:  # a fixed temperature is this run's setting, not inherited
+        parts.append("log_alpha")
+    if config.optimizer:
+        optimizers = {"actor": "actor_optimizer", "critic": "critic_optimizer", "log_alpha": "alpha_optimizer"}
+        parts += [optimizers[p] for p in list(parts) if p in optimizers]
+    return tuple(parts)
+
+
 def apply_transfer(agent: SAC, config: TransferConfig) -> dict:
     """Load the configured parts into `agent`; returns what was loaded, for the run's records."""
     if config.mode == "none":
         return {"mode": "none"}
     path = resolve_source(config.source)
-    parts = MODES[config.mode]
-    if not agent.config.learn_alpha:  # a fixed temperature is this run's setting, not something to inherit
-        parts = tuple(p for p in parts if p != "log_alpha")
+    parts = transfer_parts(config, agent.config.learn_alpha)
     try:
         loaded = load(path, agent, parts)
     except ValueError as err:
@@ -80,3 +112,33 @@ def apply_transfer(agent: SAC, config: TransferConfig) -> dict:
     source_steps = int(loaded.counters.get("env_steps", 0))
     return {"mode": config.mode, "checkpoint": str(path.resolve()), "parts": list(loaded.parts),
             "source_env_steps": source_steps}
+
+
+def source_replay_path(checkpoint: Path) -> Path:
+    """Where a source checkpoint's run keeps its replay buffer (saved with save_replay=true)."""
+    return checkpoint.parent / "replay.pt"
+
+
+def load_source_replay(checkpoint: str | Path, device: torch.device | str, timeout_as_terminal: bool,
+                       relabel: "RewardRelabel | None", seed: int) -> ReplayBuffer:
+    """The source run's replay buffer as a fixed buffer of its own, rewards recomputed by ``relabel`` (this
+    run's reward as a function of (obs, next_obs)) where the source was paid otherwise."""
+    path = source_replay_path(Path(checkpoint))
+    if not path.is_file():
+        raise ValueError(f"transfer.replay=true needs the source run's replay buffer, {path}, which does not exist; "
+                         "train the source with save_replay=true, or set transfer.replay=false")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises several types for a truncated or foreign file
+        raise ValueError(f"{path} is not a readable replay buffer ({type(err).__name__}); retrain the source "
+                         "with save_replay=true, or set transfer.replay=false") from None
+    size = int(state["size"])
+    if size == 0:
+        raise ValueError(f"{path} holds no transitions; set transfer.replay=false")
+    obs_dim, act_dim = state["obs"].shape[1], state["actions"].shape[1]
+    buffer = ReplayBuffer(size, obs_dim, act_dim, device, timeout_as_terminal, seed=seed)
+    buffer.load_state_dict(state)
+    if relabel is not None:
+        buffer.rewards[:] = torch.as_tensor(relabel(buffer.obs.cpu().numpy(), buffer.next_obs.cpu().numpy()),
+                                            dtype=torch.float32, device=buffer.device)
+    return buffer

@@ -1,4 +1,12 @@
 name: none
 mode: none
 source: null
-warmup_with_policy: true
+warmup_with_policy: true    # collect the first agent.learning_starts steps with the loaded policy
+# What comes along with the loaded networks (trifinger_mj/transfer.py; docs/training.md#transfer). All
+# false/0/null is the paper's SB3 pipeline: load the parts, learn on fresh data with fresh optimizers.
+optimizer: false            # the loaded networks' Adam state too
+temperature: null           # source | fresh; null: whole takes the source's, policy starts fresh
+critic_warmup: 0            # env steps of critic-only updates (actor, temperature frozen) once updates start
+replay: false               # the source run's replay buffer (checkpoints/replay.pt), relabelled with this reward
+replay_fraction: 0.5        # share of every batch from it (RLPD's symmetric sampling); null: uniform over both
+zero_shot_episodes: 100     # evaluate the loaded agent on the target task before any update (0: no)

@@ -204,6 +204,7 @@ class Population(GraphedUpdates):
             (self.alpha_optimizer, lambda a: a.alpha_optimizer, 3),
         ]
         self.num_updates = [0] * members
+        self.actor_frozen = False  # critic-only updates for every member (SAC.set_actor_frozen)
         self._metric_sums = torch.zeros(members, len(METRIC_NAMES), device=self.device)
         self._metric_count = 0
         for k, agent in enumerate(agents):
@@ -250,6 +251,12 @@ class Population(GraphedUpdates):
         q = critic(obs.repeat_interleave(2, dim=0), action.repeat_interleave(2, dim=0), detach_params)
         return q.view(self.size, 2, -1)
 
+    def set_actor_frozen(self, frozen: bool) -> None:
+        """SAC.set_actor_frozen for all members at once (they step in lockstep)."""
+        if frozen != self.actor_frozen:
+            self.discard_graph()
+        self.actor_frozen = frozen
+
     def update(self, batch: Batch) -> None:
         """One gradient step for every member; ``batch`` has a leading member axis ([K, B, ...])."""
         if self.config.cuda_graph:
@@ -274,15 +281,17 @@ class Population(GraphedUpdates):
         loss_q.sum().backward()
         self.critic_optimizer.step()
 
-        action, log_prob = self.actor.sample(batch.obs)
-        q_pi = self._q(self.critic, batch.obs, action, detach_params=True)
-        loss_pi = actor_loss(log_prob, q_pi, alpha)
-        loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
-        clear_grads(self._actor_params + [self.log_alpha])
-        (loss_pi + loss_alpha if cfg.learn_alpha else loss_pi).sum().backward()
-        self.actor_optimizer.step()
-        if cfg.learn_alpha:
-            self.alpha_optimizer.step()
+        with torch.set_grad_enabled(not self.actor_frozen):
+            action, log_prob = self.actor.sample(batch.obs)
+            q_pi = self._q(self.critic, batch.obs, action, detach_params=True)
+            loss_pi = actor_loss(log_prob, q_pi, alpha)
+            loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
+        if not self.actor_frozen:
+            clear_grads(self._actor_params + [self.log_alpha])
+            (loss_pi + loss_alpha if cfg.learn_alpha else loss_pi).sum().backward()
+            self.actor_optimizer.step()
+            if cfg.learn_alpha:
+                self.alpha_optimizer.step()
 
         polyak_update(self._target_params, self._critic_params, cfg.tau)
 

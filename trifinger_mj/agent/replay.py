@@ -124,14 +124,15 @@ class ReplayBuffer:
         idx = torch.randint(self.size, (batch_size,), device=self.device, generator=self.generator)
         return Batch(*(array.index_select(0, idx) for array in self._arrays().values()))
 
-    def sample_into(self, batch: Batch, row: int) -> None:
-        """``sample(B)`` written into row ``row`` of a batch with a leading axis ([K, B, ...]), in place: a
-        population's members each fill their own row of one batch."""
+    def sample_into(self, batch: Batch, row: int, start: int = 0, stop: int | None = None) -> None:
+        """``sample(n)`` written into row ``row`` of a batch with a leading axis ([K, B, ...]), in place: a
+        population's members each fill their own row of one batch; ``start:stop`` fills part of the row."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty ReplayBuffer")
-        idx = torch.randint(self.size, (batch.obs.shape[1],), device=self.device, generator=self.generator)
+        stop = batch.obs.shape[1] if stop is None else stop
+        idx = torch.randint(self.size, (stop - start,), device=self.device, generator=self.generator)
         for array, out in zip(self._arrays().values(), batch):
-            torch.index_select(array, 0, idx, out=out[row])
+            torch.index_select(array, 0, idx, out=out[row, start:stop])
 
     def state_dict(self) -> dict:
         """The filled part of the buffer, its write position and its sampler, as plain tensors and ints."""
@@ -191,3 +192,40 @@ class ReplayBuffer:
                 f"expected {list(row_shape)} for one transition or [n{batched}] for n of them"
             )
         return tensor
+
+
+class MixedReplay:
+    """Batches drawn from two buffers: ``fraction`` of every batch from ``offline`` (a transfer source's
+    transitions, fixed) and the rest from ``online`` (this run's), as RLPD's symmetric sampling does at 0.5.
+    ``fraction=None`` samples the union uniformly: each batch splits in proportion to the buffers' sizes.
+    Each buffer draws its indices with its own generator."""
+
+    def __init__(self, online: ReplayBuffer, offline: ReplayBuffer, fraction: float | None = 0.5) -> None:
+        if fraction is not None and not 0.0 < fraction < 1.0:
+            raise ValueError(f"MixedReplay fraction={fraction!r} is invalid: it must be None or 0 < fraction < 1")
+        if len(offline) == 0:
+            raise ValueError("MixedReplay needs a non-empty offline buffer")
+        self.online, self.offline, self.fraction = online, offline, fraction
+
+    def __len__(self) -> int:
+        return len(self.online)
+
+    def offline_count(self, batch_size: int) -> int:
+        """How many of a batch's rows come from the offline buffer (all of them while the online one is empty)."""
+        if len(self.online) == 0:
+            return batch_size
+        share = self.fraction if self.fraction is not None else len(self.offline) / (len(self.offline) + len(self.online))
+        return min(max(round(share * batch_size), 0), batch_size)
+
+    def sample(self, batch_size: int) -> Batch:
+        n = self.offline_count(batch_size)
+        parts = [b.sample(m) for b, m in ((self.offline, n), (self.online, batch_size - n)) if m]
+        return parts[0] if len(parts) == 1 else Batch(*(torch.cat(cols) for cols in zip(*parts)))
+
+    def sample_into(self, batch: Batch, row: int) -> None:
+        batch_size = batch.obs.shape[1]
+        n = self.offline_count(batch_size)
+        if n:
+            self.offline.sample_into(batch, row, 0, n)
+        if n < batch_size:
+            self.online.sample_into(batch, row, n, batch_size)

@@ -218,6 +218,7 @@ class SAC(GraphedUpdates):
         self.alpha_optimizer = torch.optim.Adam([self.log_alpha], **adam)
 
         self.num_updates = 0
+        self.actor_frozen = False  # critic-only updates (set_actor_frozen)
         self._metric_sums = torch.zeros(len(METRIC_NAMES), device=self.device)
         self._metric_count = 0
         self.discard_graph()
@@ -259,6 +260,13 @@ class SAC(GraphedUpdates):
             for group in optimizer.param_groups:
                 group["lr"] = lr
 
+    def set_actor_frozen(self, frozen: bool) -> None:
+        """While frozen, updates train the critic alone: the actor and temperature keep their weights and
+        Adam state (a policy-only transfer's critic warm-up). A captured CUDA graph is discarded on a change."""
+        if frozen != self.actor_frozen:
+            self.discard_graph()
+        self.actor_frozen = frozen
+
     def update(self, batch: Batch) -> None:
         """One gradient step on every network; with ``cuda_graph`` a replay of the captured step."""
         if self.config.cuda_graph:
@@ -286,15 +294,18 @@ class SAC(GraphedUpdates):
         # Actor, through the just-updated critic, whose weights need no gradient here; and the temperature,
         # toward the target entropy from the same actions. The two losses share no parameters (alpha is
         # detached in one, log pi in the other), so one backward pass serves both.
-        action, log_prob = self.actor.sample(batch.obs)
-        q_pi = self.critic(batch.obs, action, detach_params=True)
-        loss_pi = actor_loss(log_prob, q_pi, alpha)
-        loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
-        clear_grads(self._actor_params + [self.log_alpha])
-        (loss_pi + loss_alpha if cfg.learn_alpha else loss_pi).backward()
-        adam_step(self.actor_optimizer)
-        if cfg.learn_alpha:
-            adam_step(self.alpha_optimizer)
+        # A frozen actor still computes its losses, for the metrics, but takes no step.
+        with torch.set_grad_enabled(not self.actor_frozen):
+            action, log_prob = self.actor.sample(batch.obs)
+            q_pi = self.critic(batch.obs, action, detach_params=True)
+            loss_pi = actor_loss(log_prob, q_pi, alpha)
+            loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
+        if not self.actor_frozen:
+            clear_grads(self._actor_params + [self.log_alpha])
+            (loss_pi + loss_alpha if cfg.learn_alpha else loss_pi).backward()
+            adam_step(self.actor_optimizer)
+            if cfg.learn_alpha:
+                adam_step(self.alpha_optimizer)
 
         polyak_update(self._target_params, self._critic_params, cfg.tau)
 

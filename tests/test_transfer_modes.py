@@ -1,0 +1,284 @@
+"""What each transfer setting loads and carries (optimizer state, temperature, replay buffer), the critic
+warm-up's frozen actor, the reward relabelling of a source's buffer, the zero-shot evaluation and stop_at."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from test_training import TINY_AGENT, read_csv, tiny_config, tiny_task
+from trifinger_mj.agent import SAC, ReplayBuffer, load
+from trifinger_mj.agent.population import Population
+from trifinger_mj.agent.replay import MixedReplay
+from trifinger_mj.config import changed_settings, config_to_dict
+from trifinger_mj.env import TriFingerEnv
+from trifinger_mj.evaluation import EvalConfig
+from trifinger_mj.scripted import ScriptedPush
+from trifinger_mj.task import GraspTask, reward_from_observations
+from trifinger_mj.training import Run, train
+from trifinger_mj.transfer import TransferConfig, apply_transfer, transfer_parts
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    """A tiny fixed-push run with its replay buffer saved."""
+    folder = tmp_path_factory.mktemp("source")
+    train(tiny_config(save_replay=True), folder)
+    return folder
+
+
+def _fresh_agent(seed=5, agent=TINY_AGENT):
+    torch.manual_seed(seed)
+    env = tiny_task("goal").make_env("advanced")
+    return SAC.for_spaces(env.observation_space, env.action_space, agent)
+
+
+def _source_agent(source):
+    agent = _fresh_agent(seed=99)
+    load(source / "checkpoints" / "final.pt", agent, ("actor", "critic", "critic_target", "log_alpha",
+                                                      "actor_optimizer", "critic_optimizer", "alpha_optimizer"))
+    return agent
+
+
+def test_parts_each_setting_loads():
+    assert transfer_parts(TransferConfig("whole", "s"), True) == ("actor", "critic", "critic_target", "log_alpha")
+    assert transfer_parts(TransferConfig("whole", "s", optimizer=True), True) == (
+        "actor", "critic", "critic_target", "log_alpha", "actor_optimizer", "critic_optimizer", "alpha_optimizer")
+    assert transfer_parts(TransferConfig("whole", "s", temperature="fresh"), True) == ("actor", "critic", "critic_target")
+    assert transfer_parts(TransferConfig("policy", "s"), True) == ("actor",)
+    assert transfer_parts(TransferConfig("policy", "s", temperature="source", optimizer=True), True) == (
+        "actor", "log_alpha", "actor_optimizer", "alpha_optimizer")
+    assert transfer_parts(TransferConfig("whole", "s", temperature="source"), False) == ("actor", "critic", "critic_target")
+
+
+def test_optimizer_state_comes_along_only_when_asked(source):
+    reference = _source_agent(source)
+    plain = _fresh_agent()
+    apply_transfer(plain, TransferConfig("whole", str(source)))
+    assert not plain.critic_optimizer.state  # fresh Adam: no moments yet
+    carried = _fresh_agent()
+    apply_transfer(carried, TransferConfig("whole", str(source), optimizer=True))
+    for optimizer in ("actor_optimizer", "critic_optimizer", "alpha_optimizer"):
+        mine, theirs = getattr(carried, optimizer).state_dict(), getattr(reference, optimizer).state_dict()
+        assert mine["state"].keys() == theirs["state"].keys() and mine["state"]
+        for k in mine["state"]:
+            torch.testing.assert_close(mine["state"][k]["exp_avg"], theirs["state"][k]["exp_avg"])
+            assert mine["state"][k]["step"] == theirs["state"][k]["step"]
+        assert mine["param_groups"][0]["lr"] == carried.config.lr  # the run's own learning rate
+
+
+def test_policy_transfer_with_the_source_temperature(source):
+    reference = _source_agent(source)
+    agent = _fresh_agent()
+    apply_transfer(agent, TransferConfig("policy", str(source), temperature="source"))
+    torch.testing.assert_close(agent.log_alpha, reference.log_alpha)
+    fresh = _fresh_agent()
+    apply_transfer(fresh, TransferConfig("policy", str(source)))
+    assert fresh.log_alpha.item() == pytest.approx(np.log(TINY_AGENT.alpha))
+
+
+def _batch(agent, n=16, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    from trifinger_mj.agent.replay import Batch
+    return Batch(torch.randn(n, agent.obs_dim, generator=g), torch.rand(n, agent.act_dim, generator=g) * 2 - 1,
+                 torch.randn(n, generator=g), torch.randn(n, agent.obs_dim, generator=g), torch.zeros(n))
+
+
+def test_a_frozen_actor_keeps_its_weights_and_adam_state_while_the_critic_learns():
+    agent = _fresh_agent()
+    agent.update(_batch(agent))  # Adam state exists
+    actor = [p.detach().clone() for p in agent.actor.parameters()]
+    alpha, critic = agent.log_alpha.item(), [p.detach().clone() for p in agent.critic.parameters()]
+    actor_state = {k: v["exp_avg"].clone() for k, v in agent.actor_optimizer.state_dict()["state"].items()}
+    agent.set_actor_frozen(True)
+    for seed in range(3):
+        agent.update(_batch(agent, seed=seed + 1))
+    for a, b in zip(agent.actor.parameters(), actor):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert agent.log_alpha.item() == alpha
+    assert all(not torch.equal(a, b) for a, b in zip(agent.critic.parameters(), critic))
+    for k, v in agent.actor_optimizer.state_dict()["state"].items():
+        torch.testing.assert_close(v["exp_avg"], actor_state[k], rtol=0, atol=0)
+    assert np.isfinite(agent.metrics()["actor_loss"])  # still measured
+    agent.set_actor_frozen(False)
+    agent.update(_batch(agent, seed=9))
+    assert any(not torch.equal(a, b) for a, b in zip(agent.actor.parameters(), actor))
+
+
+def test_a_frozen_population_keeps_every_actor():
+    population = Population([_fresh_agent(1), _fresh_agent(2)])
+    actor = [p.detach().clone() for p in population.actor.parameters()]
+    critic = [p.detach().clone() for p in population.critic.parameters()]
+    batch = _batch(_fresh_agent(), n=8)
+    stacked = type(batch)(*(torch.stack([t, t]) for t in batch))
+    population.set_actor_frozen(True)
+    population.update(stacked)
+    for a, b in zip(population.actor.parameters(), actor):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert all(not torch.equal(a, b) for a, b in zip(population.critic.parameters(), critic))
+
+
+def _filled(n, value, obs_dim=3, act_dim=2, seed=0):
+    buffer = ReplayBuffer(n, obs_dim, act_dim, seed=seed)
+    for _ in range(n):
+        buffer.add(np.full(obs_dim, value, np.float32), np.zeros(act_dim, np.float32), value,
+                   np.zeros(obs_dim, np.float32), False, False)
+    return buffer
+
+
+def test_mixed_replay_draws_its_share_from_each_buffer():
+    online, offline = _filled(10, 1.0), _filled(30, 2.0, seed=1)
+    batch = MixedReplay(online, offline, 0.25).sample(8)
+    assert sorted(batch.rewards.tolist()) == [1.0] * 6 + [2.0] * 2
+    uniform = MixedReplay(online, offline, None)
+    assert uniform.offline_count(8) == 6  # 30 of 40 transitions
+    rows = type(batch)(*(torch.zeros(2, 8, *t.shape[1:]) for t in batch))
+    uniform.sample_into(rows, 1)
+    assert rows.rewards[1].tolist() == [2.0] * 6 + [1.0] * 2 and rows.rewards[0].eq(0).all()
+    assert MixedReplay(_filled(1, 1.0), offline, 0.5).offline_count(8) == 4
+    empty = ReplayBuffer(4, 3, 2)
+    assert MixedReplay(empty, offline, 0.5).offline_count(8) == 8  # nothing of its own yet
+    with pytest.raises(ValueError, match="fraction=1.0 is invalid"):
+        MixedReplay(online, offline, 1.0)
+
+
+@pytest.mark.parametrize("task", ["push", "grasp"])
+def test_rewards_recomputed_from_observations_equal_the_env_rewards(task):
+    # A scripted push reaches the goal, so the success term is exercised as well as the distances.
+    env = TriFingerEnv(task=task, intervention_space="paper", episode_seconds=3.0, distribution="paper_fixed")
+    policy = ScriptedPush(env, speed=0.1)
+    obs, _ = env.reset(seed=20_000)
+    observations, next_observations, rewards, done = [], [], [], False
+    while not done:
+        next_obs, reward, _, done, info = env.step(policy(obs))
+        observations.append(obs), next_observations.append(next_obs), rewards.append(reward)
+        obs = next_obs
+    if task == "push":
+        assert info["fractional_success"] > 0.5
+    got = reward_from_observations(env.task, env._observer, np.array(observations), np.array(next_observations), env.dt)
+    np.testing.assert_allclose(got, rewards, atol=2e-6)
+    # Relabelling with the other task's reward gives that task's rewards, not these.
+    other = TriFingerEnv(task="push" if task == "grasp" else "grasp", intervention_space="paper").task
+    assert isinstance(other, GraspTask) != isinstance(env.task, GraspTask)
+    assert not np.allclose(reward_from_observations(other, env._observer, np.array(observations),
+                                                    np.array(next_observations), env.dt), rewards)
+
+
+def test_a_run_samples_the_source_buffer_relabelled_and_resumes_it(source, tmp_path, monkeypatch):
+    grasp = tiny_config(task=tiny_task("grasp", task="grasp", reward=None), save_replay=True)
+    train(grasp, tmp_path / "grasp")
+    transfer = TransferConfig("whole", str(tmp_path / "grasp"), replay=True, zero_shot_episodes=2)
+    run = Run(tiny_config(task=tiny_task("goal"), transfer=transfer), tmp_path / "push")
+    run.run_dir.mkdir()
+    run.start()
+    offline = run.sampler.offline
+    source_state = torch.load(tmp_path / "grasp" / "checkpoints" / "replay.pt", weights_only=True)
+    assert len(offline) == 300 and torch.equal(offline.obs, source_state["obs"])
+    expected = reward_from_observations(run.env.task, run.env._observer, source_state["obs"].numpy(),
+                                        source_state["next_obs"].numpy(), run.env.dt)
+    np.testing.assert_allclose(offline.rewards.numpy(), expected, rtol=1e-5, atol=1e-6)  # the push's reward now
+    assert not np.allclose(offline.rewards.numpy(), source_state["rewards"].numpy())
+    run.close()
+    # A whole run: it finishes and records the zero-shot evaluation, written at env step 0 too.
+    summary = train(tiny_config(task=tiny_task("goal"), transfer=transfer), tmp_path / "whole")
+    assert summary["transfer"]["zero_shot"]["episodes"] == 2
+    assert read_csv(tmp_path / "whole" / "evaluations.csv")[0]["env_step"] == "0"
+
+
+def test_the_critic_warms_up_with_the_actor_frozen_in_a_run(source, tmp_path, monkeypatch):
+    frozen_at = []
+    original = SAC.update
+
+    def update(agent, batch):
+        frozen_at.append(agent.actor_frozen)
+        original(agent, batch)
+
+    monkeypatch.setattr(SAC, "update", update)
+    config = tiny_config(task=tiny_task("goal"), transfer=TransferConfig("policy", str(source), critic_warmup=100,
+                                                                         zero_shot_episodes=0))
+    train(config, tmp_path / "run")
+    # Updates start at learning_starts (50); the first 100 env steps of them train the critic alone.
+    assert frozen_at[:100] == [True] * 100 and not any(frozen_at[100:]) and len(frozen_at) == 251
+
+
+def test_a_missing_source_buffer_is_a_clear_error(tmp_path):
+    train(tiny_config(save_replay=False), tmp_path / "nobuffer")
+    with pytest.raises(ValueError, match=r"transfer.replay=true needs the source run's replay buffer, .*replay.pt"):
+        train(tiny_config(transfer=TransferConfig("whole", str(tmp_path / "nobuffer"), replay=True)), tmp_path / "t")
+    assert not (tmp_path / "t" / "episodes.csv").exists()
+
+
+def test_stop_at_ends_the_run_when_a_confirmation_holds(tmp_path, monkeypatch):
+    scores = iter([0.95, 0.5, 0.95, 0.96])  # eval, its confirmation (fails), eval, confirmation (holds)
+
+    def evaluate_agent(run, episodes, seed):
+        return {"episodes": float(episodes), "fractional_success_mean": next(scores), "fractional_success_std": 0.0,
+                "success_mean": 1.0, "return_mean": 0.0, "mean_fractional_success_mean": 0.0, "iou_mean": 0.0}
+
+    monkeypatch.setattr(Run, "_evaluate_agent", evaluate_agent)
+    config = tiny_config(eval=EvalConfig(every=100, episodes=2), stop_at=0.9, stop_episodes=7, total_steps=1000)
+    summary = train(config, tmp_path)
+    assert summary["env_steps"] == 200 and summary["stopped"]["env_step"] == 200
+    assert summary["stopped"]["confirm"]["episodes"] == 7 and summary["stopped"]["confirm_seed"] == 15_000
+    assert train(config, tmp_path)["env_steps"] == 200  # stopped is finished: nothing to do on a rerun
+    monkeypatch.undo()
+    # Without the rule (or with a higher one) the same folder goes on to total_steps.
+    assert train(dataclasses.replace(config, stop_at=None), tmp_path)["env_steps"] == 1000
+    with pytest.raises(ValueError, match="stop_at=0.9 is checked at the evaluations"):
+        tiny_config(stop_at=0.9)
+
+
+def test_a_resumed_run_checkpoints_on_schedule(tmp_path):
+    train(tiny_config(total_steps=200), tmp_path)
+    latest = torch.load(tmp_path / "checkpoints" / "latest.pt", weights_only=True)
+    assert latest["extra"]["loop"]["last_checkpoint"] == 200  # the step it was written at, not the one before
+
+
+def test_settings_saved_before_a_field_existed_count_as_its_default():
+    saved = config_to_dict(tiny_config())
+    for key in ("optimizer", "critic_warmup", "replay", "replay_fraction", "zero_shot_episodes", "temperature"):
+        del saved["transfer"][key]
+    assert changed_settings(saved, config_to_dict(tiny_config())) == []
+    assert changed_settings(saved, config_to_dict(tiny_config(transfer=TransferConfig(critic_warmup=5)))) == [
+        "transfer.critic_warmup: 0 -> 5"]
+
+
+def test_bad_transfer_settings_name_the_value():
+    with pytest.raises(ValueError, match="transfer.replay_fraction"):
+        TransferConfig("whole", "s", replay=True, replay_fraction=1.5)
+    with pytest.raises(ValueError, match="transfer.temperature"):
+        TransferConfig("whole", "s", temperature="warm")
+    with pytest.raises(ValueError, match="transfer.critic_warmup"):
+        TransferConfig("policy", "s", critic_warmup=-1)
+
+
+def test_grasp_measures_on_scripted_states():
+    env = TriFingerEnv(task="grasp", intervention_space="paper", episode_seconds=1.0)
+    env.reset(seed=0)
+    sim, start = env.sim, env.sim.block_position.copy()
+    assert env.task.measures(sim) == {"tips_on_block": 0.0, "block_lift": pytest.approx(0.0, abs=1e-9),
+                                      "block_displacement": 0.0}
+    # The block beside fingertip 0, its face 1 cm from the tip's centre, raised off the table.
+    half = 0.5 * sim.block_size[0]
+    tip = sim.fingertip_positions[0].copy()
+    sim.set_block_pose(tip + [half + 0.01, 0.0, 0.0], np.array([1.0, 0.0, 0.0, 0.0]))
+    sim.forward()
+    measures = env.task.measures(sim)
+    assert measures["tips_on_block"] == 1.0
+    assert measures["block_lift"] == pytest.approx(tip[2] - half - 0.011, abs=1e-9)
+    assert measures["block_displacement"] == pytest.approx(np.linalg.norm(tip + [half + 0.01, 0, 0] - start))
+    sim.set_block_pose(tip + [half + 0.02, 0.0, 0.0], np.array([1.0, 0.0, 0.0, 0.0]))  # 2 cm: not touching
+    sim.forward()
+    assert env.task.measures(sim)["tips_on_block"] == 0.0
+
+
+def test_grasp_evaluation_reports_its_measures():
+    from trifinger_mj.evaluation import run_episodes, summarize
+    env = TriFingerEnv(task="grasp", intervention_space="paper", episode_seconds=0.4)
+    summary = summarize(run_episodes(lambda obs: np.zeros(9, np.float32), env, 2, seed=0))
+    assert summary["grasp_success_mean"] == 0.0 and summary["tips_on_block_mean"] == 0.0  # resting fingers
+    assert summary["lift_seconds_mean"] == 0.0 and summary["block_displacement_mean"] < 1e-3
+    push = summarize(run_episodes(lambda obs: np.zeros(9, np.float32), TriFingerEnv(episode_seconds=0.4), 1, seed=0))
+    assert "grasp_success_mean" not in push
