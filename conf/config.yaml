@@ -17,6 +17,7 @@ save_replay: true           # checkpoint the replay buffer too, so a resumed or 
                             # (4 x (2 x 56 + 9 + 2) = 492 bytes a transition: 98 MB at 200 k; docs/agent.md)
 stop_at: null               # e.g. 0.9: end once an evaluation, confirmed on stop_episodes held-out episodes, reaches it
 stop_episodes: 100
+stop_metric: fractional_success_mean   # or success_mean; grasp_success_mean on the grasp task
 torch_threads: 1            # per job; one is best on 2 cores with an env stepping beside it
 quiet: false
 population: 1               # K > 1: seeds seed..seed+K-1 in one process, one batched update, one folder each
@@ -43,4 +44,4 @@ hydra:
         # total_steps too: a larger one extends the run in its folder.
         exclude_keys: [seed, transfer.source, out_dir, torch_threads, quiet, log_every, checkpoint_every,
                        save_replay, agent.device, hydra.launcher.n_jobs, total_steps, population, stop_at,
-                       stop_episodes]
+                       stop_episodes, stop_metric]

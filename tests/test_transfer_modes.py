@@ -282,3 +282,12 @@ def test_grasp_evaluation_reports_its_measures():
     assert summary["lift_seconds_mean"] == 0.0 and summary["block_displacement_mean"] < 1e-3
     push = summarize(run_episodes(lambda obs: np.zeros(9, np.float32), TriFingerEnv(episode_seconds=0.4), 1, seed=0))
     assert "grasp_success_mean" not in push
+
+
+def test_stop_metric_is_checked_against_the_task():
+    with pytest.raises(ValueError, match="stop_metric='grasp_success_mean' is measured on the grasp task only"):
+        tiny_config(eval=EvalConfig(every=100), stop_at=0.5, stop_metric="grasp_success_mean")
+    with pytest.raises(ValueError, match="stop_metric"):
+        tiny_config(stop_metric="return_mean")
+    tiny_config(task=tiny_task("grasp", task="grasp", reward=None), eval=EvalConfig(every=100), stop_at=0.5,
+                stop_metric="grasp_success_mean")

@@ -69,6 +69,11 @@ class TaskConfig:
                 raise ValueError(f"task {self.name}: {name}: {err}") from None
 
 
+# What stop_at may watch: evaluation means (trifinger_mj.evaluation.summarize); grasp_success_mean only on
+# the grasp task, whose evaluations measure grasps.
+STOP_METRICS = ("fractional_success_mean", "success_mean", "grasp_success_mean")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     task: TaskConfig
@@ -85,6 +90,7 @@ class TrainConfig:
     quiet: bool = False
     stop_at: float | None = None  # end early once an evaluation and its confirmation reach this fractional success
     stop_episodes: int = 100  # the confirmation's held-out episodes
+    stop_metric: str = "fractional_success_mean"  # the evaluation's measure stop_at applies to
 
     def __post_init__(self) -> None:
         check("", [
@@ -99,6 +105,7 @@ class TrainConfig:
             ("stop_at", lambda v: v is None or (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 1),
              "null or a fractional success in (0, 1]"),
             ("stop_episodes", positive_int, "a positive integer"),
+            ("stop_metric", lambda v: v in STOP_METRICS, f"one of {list(STOP_METRICS)}"),
         ], lambda name: getattr(self, name))
         if self.stop_at is not None and not self.eval.every:
             raise ValueError(f"stop_at={self.stop_at} is checked at the evaluations during training, but eval.every=0; "
@@ -110,6 +117,9 @@ class TrainConfig:
                 f"does not define (it has {list(self.task.stages)})"
             )
         self.curriculum.switch_points(self.total_steps)  # raises on bad switch points
+        if self.stop_metric == "grasp_success_mean" and self.task.env.get("task") != "grasp":
+            raise ValueError(f"stop_metric={self.stop_metric!r} is measured on the grasp task only; task "
+                             f"{self.task.name} is a {self.task.env.get('task', 'push')} task")
 
 
 def config_from_dict(cfg: Mapping[str, Any]) -> TrainConfig:
@@ -129,13 +139,14 @@ def config_from_dict(cfg: Mapping[str, Any]) -> TrainConfig:
                                      "torch_threads", "quiet")},
         # Absent from the configs of runs made before they existed.
         stop_at=cfg.get("stop_at"), stop_episodes=cfg.get("stop_episodes", 100),
+        stop_metric=cfg.get("stop_metric", "fractional_success_mean"),
     )
 
 
 # Settings a resumed run may change. All but total_steps leave what is learned alone; total_steps extends the
 # run, and where the learning rate falls to lr_final or switch_at is left to split the run evenly, those
 # schedules are spread over the new length from then on.
-RUNTIME_SETTINGS = ("total_steps", "stop_at", "stop_episodes", "checkpoint_every", "log_every", "save_replay",
+RUNTIME_SETTINGS = ("total_steps", "stop_at", "stop_episodes", "stop_metric", "checkpoint_every", "log_every", "save_replay",
                     "torch_threads", "quiet", "agent.device")
 
 

@@ -105,7 +105,8 @@ class Run:
         self.check_finished_settings()
         summary = json.loads(self.summary_path.read_text())
         stopped, stop_at = summary.get("stopped"), self.config.stop_at
-        stopped_by_rule = bool(stopped) and stop_at is not None and stopped["confirm"]["fractional_success_mean"] >= stop_at
+        stopped_by_rule = bool(stopped) and stop_at is not None and \
+            stopped["confirm"][stopped.get("metric", "fractional_success_mean")] >= stop_at
         if stopped_by_rule or summary["env_steps"] >= self.config.total_steps:
             if not self.config.quiet:
                 asked = "" if summary["env_steps"] == self.config.total_steps else \
@@ -362,20 +363,20 @@ class Run:
         return summarize(rows)
 
     def stop_if_reached(self, result: Mapping[str, float]) -> None:
-        """stop_at: an evaluation at or above it is confirmed on stop_episodes held-out episodes; if the
-        confirmation holds too, the run ends here and its final checkpoint is this agent."""
-        config, step = self.config, self.progress.env_steps
-        if config.stop_at is None or result["fractional_success_mean"] < config.stop_at:
+        """stop_at: an evaluation at or above it (in stop_metric) is confirmed on stop_episodes held-out
+        episodes; if the confirmation holds too, the run ends here and its final checkpoint is this agent."""
+        config, step, metric = self.config, self.progress.env_steps, self.config.stop_metric
+        if config.stop_at is None or result[metric] < config.stop_at:
             return
         seed = config.eval.seed + CONFIRM_SEED_OFFSET
         confirm = self._evaluate_agent(config.stop_episodes, seed)
-        reached = confirm["fractional_success_mean"] >= config.stop_at
-        self.log.message(f"  stop_at={config.stop_at}: confirmation at {step:,} on {config.stop_episodes} episodes "
-                         f"(seeds from {seed}): {confirm['fractional_success_mean']:.3f}"
-                         f"{'; stopping here' if reached else '; going on'}")
+        reached = confirm[metric] >= config.stop_at
+        self.log.message(f"  stop_at={config.stop_at} ({metric}): confirmation at {step:,} on {config.stop_episodes} "
+                         f"episodes (seeds from {seed}): {confirm[metric]:.3f}{'; stopping here' if reached else '; going on'}")
         if reached:
-            self.progress.stopped = {"reason": f"stop_at={config.stop_at} reached", "env_step": step,
-                                     "stop_at": config.stop_at, "confirm_seed": seed, "confirm": dict(confirm)}
+            self.progress.stopped = {"reason": f"{metric} >= stop_at={config.stop_at}", "env_step": step,
+                                     "stop_at": config.stop_at, "metric": metric, "confirm_seed": seed,
+                                     "confirm": dict(confirm)}
 
     def evaluate(self) -> dict[str, float]:
         """The deterministic policy on the target stage's evaluation episodes; keeps the best agent."""
