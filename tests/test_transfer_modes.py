@@ -201,6 +201,29 @@ def test_the_critic_warms_up_with_the_actor_frozen_in_a_run(source, tmp_path, mo
     train(config, tmp_path / "run")
     # Updates start at learning_starts (50); the first 100 env steps of them train the critic alone.
     assert frozen_at[:100] == [True] * 100 and not any(frozen_at[100:]) and len(frozen_at) == 251
+    frozen_at.clear()
+    pretrain = dataclasses.replace(config, transfer=TransferConfig("policy", str(source), critic_pretrain=40,
+                                                                   zero_shot_episodes=0))
+    train(pretrain, tmp_path / "pretrain")
+    # 40 critic-only updates at once at the first update point, then the regular ones with the actor.
+    assert frozen_at == [True] * 40 + [False] * 251
+
+
+def test_a_population_pretrains_its_critics_once(source, tmp_path, monkeypatch):
+    from trifinger_mj.training import train_population
+    frozen_at = []
+    original = Population.update
+
+    def update(population, batch):
+        frozen_at.append(population.actor_frozen)
+        original(population, batch)
+
+    monkeypatch.setattr(Population, "update", update)
+    configs = [tiny_config(seed=k, total_steps=100, task=tiny_task("goal"),
+                           transfer=TransferConfig("policy", str(source), critic_pretrain=30, critic_warmup=20,
+                                                   zero_shot_episodes=0)) for k in (0, 1)]
+    train_population(configs, [tmp_path / "a", tmp_path / "b"])
+    assert frozen_at == [True] * 30 + [True] * 20 + [False] * 31
 
 
 def test_a_missing_source_buffer_is_a_clear_error(tmp_path):

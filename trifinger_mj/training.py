@@ -69,6 +69,7 @@ class Progress:
     update_credit: float = 0.0
     warmup_until: int = 0  # no updates before this env step
     critic_warmup_until: int = 0  # critic-only updates before this env step (transfer.critic_warmup)
+    critic_pretrain_left: int = 0  # critic-only updates still owed before the first regular one
     last_eval: int = 0
     last_checkpoint: int = 0
     wall_time: float = 0.0
@@ -152,6 +153,7 @@ class Run:
             self.transfer_info = apply_transfer(self.agent, config.transfer)
             if self.transfer_info["mode"] != "none":
                 self.progress.critic_warmup_until = cfg.learning_starts + config.transfer.critic_warmup
+                self.progress.critic_pretrain_left = config.transfer.critic_pretrain
                 if config.transfer.zero_shot_episodes:
                     self.transfer_info["zero_shot"] = self._evaluate_agent(config.transfer.zero_shot_episodes,
                                                                            config.eval.seed)
@@ -278,6 +280,15 @@ class Run:
     def actor_frozen(self) -> bool:
         """In a transfer's critic warm-up: updates train the critic alone."""
         return self.progress.env_steps < self.progress.critic_warmup_until
+
+    def take_critic_pretrain(self) -> int:
+        """The critic-only updates owed before the first regular one (transfer.critic_pretrain), once."""
+        owed, self.progress.critic_pretrain_left = self.progress.critic_pretrain_left, 0
+        if owed:
+            self.log.message(f"  {owed:,} critic-only updates on {len(self.sampler):,} transitions"
+                             f"{' and the source buffer' if isinstance(self.sampler, MixedReplay) else ''} "
+                             f"before the first update, at env step {self.progress.env_steps:,}")
+        return owed
 
     def due_updates(self) -> int:
         """How many gradient updates this env step earns (SACConfig.updates_per_step); 0 in the warm-up."""
@@ -484,6 +495,11 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
                     if updates:
                         if config.agent.lr_final is not None:
                             agent.set_learning_rate(run.learning_rate())
+                        owed = run.take_critic_pretrain()
+                        if owed:
+                            agent.set_actor_frozen(True)
+                            for _ in range(owed):
+                                agent.update(run.sampler.sample(batch_size))
                         agent.set_actor_frozen(run.actor_frozen())
                         for _ in range(updates):
                             agent.update(run.sampler.sample(batch_size))
@@ -554,7 +570,9 @@ def _check_lockstep(configs: Sequence[TrainConfig]) -> None:
                                             first.agent.updates_per_step),
                                            ("torch_threads", c.torch_threads, first.torch_threads),
                                            ("transfer.critic_warmup", c.transfer.critic_warmup,
-                                            first.transfer.critic_warmup)) if a != b]
+                                            first.transfer.critic_warmup),
+                                           ("transfer.critic_pretrain", c.transfer.critic_pretrain,
+                                            first.transfer.critic_pretrain)) if a != b]
         if differs:
             raise ValueError(f"population member {k} (seed={c.seed}) differs from member 0 in {differs}; members "
                              "step in lockstep and must share the task, batch size, update rate, threads and critic warm-up")
@@ -565,6 +583,13 @@ def _empty_batch(members: int, agent: SAC, batch_size: int) -> Batch:
     shapes = {"obs": (agent.obs_dim,), "actions": (agent.act_dim,), "rewards": (), "next_obs": (agent.obs_dim,),
               "dones": ()}
     return Batch(*(torch.empty(members, batch_size, *shapes[name], device=agent.device) for name in Batch._fields))
+
+
+def _sample_all(runs: list[Run], batch: Batch) -> None:
+    """Each member's batch into its row of `batch`."""
+    for k, run in enumerate(runs):
+        if len(run.buffer):  # a member stopped on its first step has nothing to sample
+            run.sampler.sample_into(batch, k)
 
 
 def _population_loop(runs: list[Run], population: Population) -> None:
@@ -607,12 +632,16 @@ def _population_loop(runs: list[Run], population: Population) -> None:
                 if updates:
                     if schedule:
                         population.set_learning_rates([run.learning_rate() for run in runs])
-                    # Members share transfer.critic_warmup (_check_lockstep), so they warm up together.
+                    # Members share the critic warm-up settings (_check_lockstep), so they warm up together.
+                    owed = max([runs[k].take_critic_pretrain() for k in active])
+                    if owed:
+                        population.set_actor_frozen(True)
+                        for _ in range(owed):
+                            _sample_all(runs, batch)
+                            population.update(batch)
                     population.set_actor_frozen(any(runs[k].actor_frozen() for k in active))
                     for _ in range(updates):
-                        for k, run in enumerate(runs):
-                            if len(run.buffer):  # a member stopped on its first step has nothing to sample
-                                run.sampler.sample_into(batch, k)
+                        _sample_all(runs, batch)
                         population.update(batch)
                     for k in active:
                         runs[k].spend_updates(updates)

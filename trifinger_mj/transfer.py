@@ -9,7 +9,9 @@ transfer pre-trains on the fixed task; across-task transfer pre-trains on graspi
 
 On top of the mode, what else comes along (TransferConfig; docs/training.md#transfer says what each does
 to the curves): the loaded networks' Adam state (``optimizer``), the temperature (``temperature``), a
-critic warm-up with the actor frozen (``critic_warmup``), and the source run's replay buffer, relabelled
+critic warm-up with the actor frozen (``critic_warmup`` env steps, and ``critic_pretrain`` updates at once
+before the first regular one: the critic learns the loaded policy's values before the policy follows it),
+and the source run's replay buffer, relabelled
 with this run's reward, sampled beside the new data (``replay``, ``replay_fraction``). All off, the
 settings are the paper's SB3 pipeline: load the parts and learn on fresh data.
 """
@@ -37,6 +39,7 @@ class TransferConfig:
     optimizer: bool = False  # also the loaded networks' Adam moments and step counts
     temperature: str | None = None  # "source" or "fresh"; None: whole takes the source's, policy starts fresh
     critic_warmup: int = 0  # env steps of critic-only updates (actor and temperature frozen) once updates start
+    critic_pretrain: int = 0  # critic-only gradient updates at once before the first update (policy evaluation)
     replay: bool = False  # the source run's replay buffer (checkpoints/replay.pt), relabelled with this reward
     replay_fraction: float | None = 0.5  # share of every batch from the source's buffer; None: uniform over both
     zero_shot_episodes: int = 100  # evaluate the loaded agent on the target task before any update (0: no)
@@ -51,6 +54,7 @@ class TransferConfig:
             ("optimizer", is_bool, "true or false"),
             ("temperature", lambda v: v in (None, "source", "fresh"), "null, 'source' or 'fresh'"),
             ("critic_warmup", non_negative_int, "a non-negative integer number of env steps"),
+            ("critic_pretrain", non_negative_int, "a non-negative integer number of gradient updates"),
             ("replay", is_bool, "true or false"),
             ("replay_fraction", lambda v: v is None or (isinstance(v, float) and 0.0 < v < 1.0),
              "null (uniform over both buffers) or a number with 0 < replay_fraction < 1"),

@@ -7,6 +7,7 @@ warmup_with_policy: true    # collect the first agent.learning_starts steps with
 optimizer: false            # the loaded networks' Adam state too
 temperature: null           # source | fresh; null: whole takes the source's, policy starts fresh
 critic_warmup: 0            # env steps of critic-only updates (actor, temperature frozen) once updates start
+critic_pretrain: 0          # critic-only gradient updates at once, before the first regular update
 replay: false               # the source run's replay buffer (checkpoints/replay.pt), relabelled with this reward
 replay_fraction: 0.5        # share of every batch from it (RLPD's symmetric sampling); null: uniform over both
 zero_shot_episodes: 100     # evaluate the loaded agent on the target task before any update (0: no)

@@ -1,0 +1,252 @@
+"""Does fine-tuning keep what it loads? Each transfer variant fine-tunes one source agent, on its own task and
+on the paper's three, with several seeds, and is measured against the source's zero-shot level there.
+
+    python -m trifinger_mj.bench finetune --source RUN_DIR [--tasks fixed,size,goal,mass]
+        [--variants paper,optimizer,replay,...] [--seeds 3] [--steps 20000] [--jobs 2]
+        [--out runs/finetune] [--results results/finetune] [--figure docs/images/finetune_sanity.png]
+        [--report-only]
+
+Every (task, variant) is one training command (a population of --seeds members, one thread), run --jobs
+at a time; rerunning resumes or skips what is done. Each run first evaluates the loaded agent on 100 episodes
+of the target task before any update (its zero-shot level, transfer.zero_shot_episodes). The measure is the
+issue's: the training episodes' final fractional success in 2.5 k-step bins, averaged over seeds, and the
+lowest bin after the first one against 0.8 x the zero-shot level. The table, the curves (curves.csv) and a
+figure come out; docs/transfer.md has the results and this command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+BIN_STEPS = 2500
+KEEP_RATIO = 0.8  # the lowest bin after the first must stay above this fraction of the zero-shot level
+
+# The small study's shared settings (conf/study/small.yaml), with the learning rate of its first 20 k steps
+# of 150 k (1e-3 falling toward 1e-4): lr_final = 1e-3 - 0.9e-3 x 20 / 150 at --steps 20000 (see main).
+# Deterministic evaluations every bin, on 30 episodes: competence without the exploration noise that the
+# training episodes carry.
+SHARED = ["task.env.max_target_step=0.03", f"eval.every={2500}", "eval.episodes=30", "torch_threads=1",
+          "save_replay=false", "quiet=true"]
+SOURCE_LR = 0.001  # the learning rate a variant starts from unless it names its own
+TASKS = {
+    "fixed": ["+experiment=small/pretrain_fixed"],  # the source's own task
+    "size": ["+experiment=small/baseline", "task=size", "task.stages.advanced=size_advanced_text"],
+    "goal": ["+experiment=small/baseline", "task=goal"],
+    "mass": ["+experiment=small/baseline", "task=mass"],
+}
+VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets the starting learning rate
+    "paper": ("whole-model, the paper's SB3 pipeline: fresh Adam, empty buffer", ["transfer=whole"]),
+    "optimizer": ("whole-model with the source's Adam state", ["transfer=whole", "transfer.optimizer=true"]),
+    "replay": ("whole-model, the source's buffer sampled 50/50 beside the new data",
+               ["transfer=whole", "transfer.replay=true"]),
+    "replay_uniform": ("whole-model, the source's buffer in the same pool as the new data",
+                       ["transfer=whole", "transfer.replay=true", "transfer.replay_fraction=null"]),
+    "warmup": ("whole-model, 5 k steps of critic warm-up (actor frozen)", ["transfer=whole", "transfer.critic_warmup=5000"]),
+    "replay_warmup": ("whole-model, the source's buffer 50/50 and 5 k steps of critic warm-up",
+                      ["transfer=whole", "transfer.replay=true", "transfer.critic_warmup=5000"]),
+    "replay_lr": ("whole-model, the source's buffer 50/50, the learning rate where the source ended (5.5e-4)",
+                  ["transfer=whole", "transfer.replay=true", "lr=0.00055"]),
+    "policy_paper": ("policy-only, the paper's: fresh critic and temperature", ["transfer=policy"]),
+    "policy_warmup": ("policy-only, 5 k steps of critic warm-up (actor frozen)",
+                      ["transfer=policy", "transfer.critic_warmup=5000"]),
+    "policy_replay": ("policy-only, critic warm-up, the source's temperature and buffer 50/50",
+                      ["transfer=policy", "transfer.critic_warmup=5000", "transfer.temperature=source",
+                       "transfer.replay=true"]),
+    "policy_pretrain": ("policy-only, 20 k critic-only updates at once on the source's buffer, its temperature, "
+                        "the buffer 50/50", ["transfer=policy", "transfer.critic_pretrain=20000",
+                                             "transfer.temperature=source", "transfer.replay=true"]),
+    "policy_pretrain_fresh": ("policy-only, 20 k critic-only updates at once on the source's buffer, "
+                              "the buffer 50/50, a fresh temperature", ["transfer=policy", "transfer.critic_pretrain=20000",
+                                                                       "transfer.replay=true"]),
+    "replay_pretrain": ("whole-model, 10 k critic-only updates at once, the source's buffer 50/50",
+                        ["transfer=whole", "transfer.critic_pretrain=10000", "transfer.replay=true"]),
+}
+
+
+def run_folder(out: Path, task: str, variant: str) -> Path:
+    return out / task / variant
+
+
+def command(source: Path, out: Path, task: str, variant: str, seeds: int, steps: int) -> list[str]:
+    overrides = [o for o in VARIANTS[variant][1] if not o.startswith("lr=")]
+    lr = next((float(o[3:]) for o in VARIANTS[variant][1] if o.startswith("lr=")), SOURCE_LR)
+    # The study's schedule, falling linearly to lr / 10 over 150 k steps: its first `steps` of them.
+    lr_final = lr * (1 - 0.9 * steps / 150_000)
+    return [sys.executable, "-m", "trifinger_mj.train", *SHARED, *TASKS[task], *overrides,
+            f"agent.lr={lr:.6g}", f"agent.lr_final={lr_final:.6g}", f"total_steps={steps}", f"population={seeds}", "seed=0",
+            f'transfer.source="{source}"', f"out_dir={run_folder(out, task, variant)}"]
+
+
+def seed_folders(out: Path, task: str, variant: str) -> list[Path]:
+    return sorted(run_folder(out, task, variant).glob("*/seed=*"), key=lambda p: int(p.name.split("=")[1]))
+
+
+def binned(episodes_csv: Path, steps: int) -> list[float]:
+    """Mean final fractional success of the training episodes ending in each BIN_STEPS bin."""
+    with episodes_csv.open() as f:
+        rows = [(int(r["env_step"]), float(r["fractional_success"])) for r in csv.DictReader(f)]
+    bins = []
+    for start in range(0, steps, BIN_STEPS):
+        values = [v for step, v in rows if start < step <= start + BIN_STEPS]
+        bins.append(float(np.mean(values)) if values else float("nan"))
+    return bins
+
+
+def measure(out: Path, task: str, variant: str, steps: int) -> dict | None:
+    """One (task, variant)'s numbers from its finished seeds, or None when none has finished."""
+    curves, evals, zero_shot, final = [], [], [], []
+    for folder in seed_folders(out, task, variant):
+        summary_path = folder / "summary.json"
+        if not summary_path.exists():
+            continue
+        summary = json.loads(summary_path.read_text())
+        curves.append(binned(folder / "episodes.csv", steps))
+        with (folder / "evaluations.csv").open() as f:  # the first row is the zero-shot one, at env step 0
+            evals.append([float(r["fractional_success_mean"]) for r in csv.DictReader(f)][1:])
+        zero_shot.append(summary["transfer"]["zero_shot"]["fractional_success_mean"])
+        final.append(summary["final_eval"]["fractional_success_mean"])
+    if not curves:
+        return None
+    mean_curve = np.nanmean(np.array(curves), axis=0)
+    mean_evals = np.mean(np.array(evals), axis=0)
+    level = float(np.mean(zero_shot))
+    lowest = float(np.nanmin(mean_curve[1:]))
+    lowest_eval = float(np.min(mean_evals[1:]))
+    return {"task": task, "variant": variant, "seeds": len(curves), "zero_shot": level,
+            "first_bin": float(mean_curve[0]), "lowest_bin": lowest,
+            "lowest_ratio": lowest / level if level > 0 else float("nan"),
+            "keeps": bool(lowest >= KEEP_RATIO * level), "final_curve": float(mean_curve[-1]),
+            "lowest_eval": lowest_eval, "lowest_eval_ratio": lowest_eval / level if level > 0 else float("nan"),
+            "keeps_eval": bool(lowest_eval >= KEEP_RATIO * level),
+            "final_eval": float(np.mean(final)), "curve": mean_curve.tolist(), "curves": curves,
+            "eval_curve": mean_evals.tolist(), "evals": evals}
+
+
+def write_results(results: list[dict], folder: Path) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    columns = ["task", "variant", "seeds", "zero_shot", "first_bin", "lowest_bin", "lowest_ratio", "keeps",
+               "final_curve", "lowest_eval", "lowest_eval_ratio", "keeps_eval", "final_eval"]
+    with (folder / "summary.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, columns)
+        writer.writeheader()
+        for r in results:
+            writer.writerow({k: (f"{r[k]:.4f}" if isinstance(r[k], float) else r[k]) for k in columns})
+    with (folder / "curves.csv").open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["task", "variant", "seed", "env_step", "training_episodes", "evaluation"])
+        for r in results:
+            for seed, (curve, evals) in enumerate(zip(r["curves"], r["evals"])):
+                for b, (value, evaluation) in enumerate(zip(curve, evals)):
+                    writer.writerow([r["task"], r["variant"], seed, (b + 1) * BIN_STEPS, f"{value:.4f}", f"{evaluation:.4f}"])
+
+
+def table(results: list[dict]) -> str:
+    lines = ["| task | variant | seeds | zero-shot | training: first bin, lowest after it (x zero-shot), last "
+             "| evaluation: lowest after 2.5 k (x zero-shot), last | keeps (training / evaluation) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in results:
+        lines.append(f"| {r['task']} | {r['variant']} | {r['seeds']} | {r['zero_shot']:.2f} | {r['first_bin']:.2f}, "
+                     f"{r['lowest_bin']:.2f} ({r['lowest_ratio']:.2f}), {r['final_curve']:.2f} | {r['lowest_eval']:.2f} "
+                     f"({r['lowest_eval_ratio']:.2f}), {r['final_eval']:.2f} | {'yes' if r['keeps'] else 'no'} / "
+                     f"{'yes' if r['keeps_eval'] else 'no'} |")
+    return "\n".join(lines)
+
+
+def figure(results: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(dict.fromkeys(r["task"] for r in results))
+    fig, axes = plt.subplots(2, len(tasks), figsize=(4.2 * len(tasks), 6.6), squeeze=False, sharey=True)
+    colours = {name: f"C{i}" for i, name in enumerate(VARIANTS)}
+    for column, task in enumerate(tasks):
+        for r in (r for r in results if r["task"] == task):
+            x = (np.arange(len(r["curve"]) + 1)) * BIN_STEPS / 1000
+            for row, curve in ((0, r["curve"]), (1, r["eval_curve"])):
+                ax = axes[row][column]
+                # Step 0 is the zero-shot level: the loaded agent before any update.
+                ax.plot(x, [r["zero_shot"], *curve], marker="o", ms=3, color=colours[r["variant"]], label=r["variant"])
+        zero_shot = next(r["zero_shot"] for r in results if r["task"] == task)
+        for row in (0, 1):
+            axes[row][column].axhline(KEEP_RATIO * zero_shot, color="k", ls=":", lw=0.8)
+            axes[row][column].grid(alpha=0.3)
+        axes[0][column].set_title(f"{task}: fine-tuned from the fixed push")
+        axes[1][column].set_xlabel("env steps (k)")
+    axes[0][0].set_ylabel("training episodes (2.5 k bins)")
+    axes[1][0].set_ylabel("deterministic evaluation (30 episodes)")
+    fig.text(0.005, 0.5, "fractional success, mean of seeds; dotted: 0.8 x zero-shot", rotation=90, va="center", fontsize=8)
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_all(jobs: list[tuple[str, str, list[str]]], parallel: int, logs: Path) -> None:
+    """The training commands, `parallel` at a time, with a line as each starts and ends."""
+    logs.mkdir(parents=True, exist_ok=True)
+    pending, running = list(jobs), []
+    while pending or running:
+        while pending and len(running) < parallel:
+            task, variant, cmd = pending.pop(0)
+            log = (logs / f"{task}_{variant}.log").open("a")
+            running.append((task, variant, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), time.monotonic()))
+            print(f"started  {task}/{variant} ({len(pending)} waiting); log {logs / f'{task}_{variant}.log'}", flush=True)
+        time.sleep(2)
+        for entry in list(running):
+            task, variant, process, started = entry
+            if process.poll() is not None:
+                running.remove(entry)
+                status = "finished" if process.returncode == 0 else f"FAILED (exit {process.returncode})"
+                print(f"{status} {task}/{variant} in {(time.monotonic() - started) / 60:.1f} min", flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m trifinger_mj.bench finetune", description=__doc__.split("\n")[0])
+    parser.add_argument("--source", required=True, type=Path, help="the source run directory (or checkpoint)")
+    parser.add_argument("--tasks", default="fixed,size,goal,mass")
+    parser.add_argument("--variants", default=",".join(VARIANTS))
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path("runs/finetune"))
+    parser.add_argument("--results", type=Path, default=Path("results/finetune"))
+    parser.add_argument("--figure", type=Path, default=Path("docs/images/finetune_sanity.png"))
+    parser.add_argument("--report-only", action="store_true", help="measure what has finished, train nothing")
+    args = parser.parse_args(argv)
+    tasks, variants = args.tasks.split(","), args.variants.split(",")
+    for name, chosen, known in (("task", tasks, TASKS), ("variant", variants, VARIANTS)):
+        unknown = [c for c in chosen if c not in known]
+        if unknown:
+            parser.error(f"unknown {name}(s) {unknown}; allowed: {list(known)}")
+    if not args.source.exists():
+        parser.error(f"--source {str(args.source)!r} does not exist")
+    if args.steps % BIN_STEPS or args.steps < 2 * BIN_STEPS:
+        parser.error(f"--steps={args.steps} must be a multiple of {BIN_STEPS} and at least {2 * BIN_STEPS}")
+    if not args.report_only:
+        jobs = [(t, v, command(args.source.resolve(), args.out, t, v, args.seeds, args.steps))
+                for t in tasks for v in variants]
+        run_all(jobs, args.jobs, args.out / "logs")
+    results = [r for t in tasks for v in variants if (r := measure(args.out, t, v, args.steps)) is not None]
+    if not results:
+        print("nothing has finished yet", file=sys.stderr)
+        return 1
+    write_results(results, args.results)
+    figure(results, args.figure)
+    print(table(results))
+    print(f"\nresults in {args.results}/ (summary.csv, curves.csv); figure {args.figure}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
