@@ -15,3 +15,9 @@ target_entropy: null
 timeout_as_terminal: false
 device: auto
 cuda_graph: false
+# Options for more learning per second, all off (docs/agent.md#options-for-more-learning-per-second):
+n_step: 1                    # rewards summed over n env steps before bootstrapping
+critic_layer_norm: false     # LayerNorm between each critic layer's matmul and its ReLU (RLPD)
+crossq: false                # CrossQ: batch-renormalised critic, no target network (needs tau: 1.0)
+policy_delay: 1              # critic updates per actor and temperature update (CrossQ: 3)
+adam_beta1: 0.9              # Adam's first-moment decay (CrossQ: 0.5)

@@ -29,6 +29,12 @@ class SACConfig:
     timeout_as_terminal: bool = False  # True reproduces CausalWorld: time-outs do not bootstrap
     device: str = "auto"  # "cpu", "cuda", "cuda:N" or "auto" (CUDA when available)
     cuda_graph: bool = False  # capture the whole update in a CUDA graph (CUDA devices only)
+    # Options for more learning per second (docs/agent.md#options-for-more-learning-per-second), all off here.
+    n_step: int = 1  # rewards summed over n env steps before bootstrapping (the replay buffer sums them)
+    critic_layer_norm: bool = False  # LayerNorm between each critic layer's matmul and its ReLU (RLPD)
+    crossq: bool = False  # CrossQ: batch-renormalised critic, s and s' in one forward pass, no target network
+    policy_delay: int = 1  # critic updates per actor and temperature update (CrossQ: 3)
+    adam_beta1: float = 0.9  # Adam's first-moment decay for all three optimizers (CrossQ: 0.5)
 
     def __post_init__(self) -> None:
         # Hydra and YAML hand lists where a tuple is meant; normalise once here.
@@ -62,6 +68,17 @@ class SACConfig:
             ("cuda_graph", lambda v: isinstance(v, bool), "True or False"),
             # A captured graph replays the learning rate it was captured with.
             ("lr_final", lambda v: v is None or not self.cuda_graph, "None when cuda_graph=True"),
+            ("n_step", _positive_int, "a positive integer (1: one-step returns)"),
+            ("critic_layer_norm", lambda v: isinstance(v, bool), "True or False"),
+            ("crossq", lambda v: isinstance(v, bool), "True or False"),
+            ("policy_delay", _positive_int, "a positive integer (1: the actor steps with every update)"),
+            ("adam_beta1", lambda v: _number(v) and 0.0 <= v < 1.0, "a number with 0 <= adam_beta1 < 1"),
+            # CrossQ has no target network; its code sets tau = 1, so the Polyak step copies the critic.
+            ("tau", lambda v: not self.crossq or v == 1.0, "1.0 when crossq=True (CrossQ has no target network)"),
+            ("critic_layer_norm", lambda v: not (v and self.crossq),
+             "False when crossq=True (CrossQ normalises its critic by batch renormalisation)"),
+            # Whether the actor steps is decided on the host; a captured graph would replay one choice.
+            ("policy_delay", lambda v: v == 1 or not self.cuda_graph, "1 when cuda_graph=True"),
         ]
         for name, ok, allowed in rules:
             value = getattr(self, name)

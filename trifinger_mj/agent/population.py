@@ -37,6 +37,9 @@ from trifinger_mj.agent.sac import (
 
 # Settings members may differ in: the train loop sets each member's learning rate.
 PER_MEMBER_SETTINGS = ("lr", "lr_final")
+# SACConfig options a population refuses, with the value it needs: CrossQ's batch statistics and a delayed
+# actor step are not batched here (train such runs one per process).
+UNBATCHED_OPTIONS = {"crossq": False, "policy_delay": 1}
 
 # Where member k lives in a stacked tensor, as a view shaped like that member's own tensor.
 MemberView = Callable[[torch.Tensor, int], torch.Tensor]
@@ -172,6 +175,10 @@ class Population(GraphedUpdates):
                                  f"(members may differ only in {list(PER_MEMBER_SETTINGS)})")
             if not (torch.equal(agent.action_low, first.action_low) and torch.equal(agent.action_high, first.action_high)):
                 raise ValueError(f"population member {k} has other action bounds than member 0")
+        for name, needed in UNBATCHED_OPTIONS.items():
+            if getattr(first.config, name) != needed:
+                raise ValueError(f"a Population does not batch SACConfig.{name}={getattr(first.config, name)!r} "
+                                 f"(it needs {name}={needed!r}); train these runs one per process (population=1)")
         self.size = members = len(agents)
         self.config = first.config
         self.device = first.device
@@ -180,8 +187,9 @@ class Population(GraphedUpdates):
         hidden = first.config.hidden_sizes
 
         self.actor = StackedActor([a.actor for a in agents], first.action_low, first.action_high).to(self.device)
-        self.critic = TwinQ(self.obs_dim, self.act_dim, hidden, num_q=2 * members).to(self.device)
-        self.critic_target = TwinQ(self.obs_dim, self.act_dim, hidden, num_q=2 * members).to(self.device)
+        layer_norm = first.config.critic_layer_norm
+        self.critic = TwinQ(self.obs_dim, self.act_dim, hidden, 2 * members, layer_norm).to(self.device)
+        self.critic_target = TwinQ(self.obs_dim, self.act_dim, hidden, 2 * members, layer_norm).to(self.device)
         self.critic_target.requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.zeros(members, device=self.device))
         actor_views = self.actor.params_and_views()
@@ -195,9 +203,10 @@ class Population(GraphedUpdates):
             (self._target_params, lambda a: a._target_params, [_pair] * len(self._target_params)),
             ([self.log_alpha], lambda a: [a.log_alpha], [_row]),
         ]
-        self.actor_optimizer = StackedAdam(self._actor_params, members)
-        self.critic_optimizer = StackedAdam(self._critic_params, members)
-        self.alpha_optimizer = StackedAdam([self.log_alpha], members)
+        betas = (first.config.adam_beta1, 0.999)
+        self.actor_optimizer = StackedAdam(self._actor_params, members, betas)
+        self.critic_optimizer = StackedAdam(self._critic_params, members, betas)
+        self.alpha_optimizer = StackedAdam([self.log_alpha], members, betas)
         self._optimizers = [  # (stacked Adam, the member's Adam, part index in _parts)
             (self.actor_optimizer, lambda a: a.actor_optimizer, 0),
             (self.critic_optimizer, lambda a: a.critic_optimizer, 1),

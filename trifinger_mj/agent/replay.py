@@ -1,7 +1,9 @@
-"""A preallocated ring buffer of float32 tensors on the agent's device, sampled with its own generator."""
+"""A preallocated ring buffer of float32 tensors on the agent's device, sampled with its own generator, which
+can store n-step returns instead of single transitions."""
 
 from __future__ import annotations
 
+from collections import deque
 from typing import NamedTuple
 
 import numpy as np
@@ -13,7 +15,9 @@ class Batch(NamedTuple):
     actions: torch.Tensor  # [B, act_dim]
     rewards: torch.Tensor  # [B]
     next_obs: torch.Tensor  # [B, obs_dim]
-    dones: torch.Tensor  # [B], 1.0 where the target must not bootstrap
+    # [B], 1.0 where the target must not bootstrap. A k-step return that bootstraps holds 1 - gamma^(k-1), so
+    # that the TD target's gamma (1 - done) is its discount gamma^k (0.0 for a one-step transition).
+    dones: torch.Tensor
 
 
 class ReplayBuffer:
@@ -23,6 +27,12 @@ class ReplayBuffer:
     time limit still bootstraps from s' (the state is not terminal, the clock just ran out). With
     ``timeout_as_terminal=True`` truncation masks too, which is what CausalWorld's baseline did.
     Memory: 4 * capacity * (2 * obs_dim + act_dim + 2) bytes; ``nbytes`` reports it.
+
+    With ``n_step`` > 1 each stored row is an n-step transition (s_t, a_t, sum_i gamma^i r_(t+i), s_(t+k), done)
+    over the k = n steps from t, or fewer where the episode ended (terminated or truncated) first; ``done``
+    holds 1 - gamma^(k-1) where it bootstraps (see Batch), so the agent's TD target needs no change. The last
+    n - 1 transitions wait in a window until their n steps are known, and an episode's end writes them all,
+    so no row spans two episodes. Transitions then come one at a time, in the order one env made them.
     """
 
     def __init__(
@@ -33,10 +43,20 @@ class ReplayBuffer:
         device: torch.device | str = "cpu",
         timeout_as_terminal: bool = False,
         seed: int | None = None,
+        n_step: int = 1,
+        gamma: float | None = None,
     ) -> None:
         if capacity <= 0:
             raise ValueError(f"ReplayBuffer capacity={capacity!r} is invalid: it must be a positive integer")
+        if type(n_step) is not int or n_step < 1:
+            raise ValueError(f"ReplayBuffer n_step={n_step!r} is invalid: it must be a positive integer")
+        if n_step > 1 and not (isinstance(gamma, (int, float)) and 0.0 <= gamma < 1.0):
+            raise ValueError(f"ReplayBuffer gamma={gamma!r} is invalid: n_step={n_step} needs the discount, "
+                             "a number with 0 <= gamma < 1")
         self.capacity = capacity
+        self.n_step, self.gamma = n_step, gamma
+        # n_step > 1: the newest transitions, (obs, action, reward, next_obs, terminated, truncated), as numpy.
+        self._window: deque[tuple[np.ndarray, np.ndarray, float, np.ndarray, bool, bool]] = deque()
         self.device = torch.device(device)
         self.timeout_as_terminal = timeout_as_terminal
         self.obs = torch.zeros(capacity, obs_dim, dtype=torch.float32, device=self.device)
@@ -73,7 +93,11 @@ class ReplayBuffer:
 
         ``next_obs`` must be the observation the step really reached, also when the episode ended
         (not the first observation of the next episode, which some vector-env autoreset modes return).
+        With n_step > 1 it takes one transition at a time.
         """
+        if self.n_step > 1:
+            self._add_to_window(obs, action, reward, next_obs, terminated, truncated)
+            return
         if self._host is not None and isinstance(obs, np.ndarray) and obs.shape == self.obs.shape[1:]:
             self._add_one_on_host(obs, action, reward, next_obs, terminated, truncated)
             return
@@ -103,19 +127,55 @@ class ReplayBuffer:
         self.size = min(self.size + n, self.capacity)
 
     def _add_one_on_host(self, obs, action, reward, next_obs, terminated, truncated) -> None:
-        host, pos = self._host, self.pos
+        host = self._host
         # numpy would broadcast a wrong-sized row silently (a [1] next_obs fills the whole row).
         for name, value in (("actions", action), ("rewards", reward), ("next_obs", next_obs)):
             if tuple(np.shape(value)) != host[name].shape[1:]:
                 raise ValueError(f"ReplayBuffer.add: {name} has shape {list(np.shape(value))}; "
                                  f"expected {list(host[name].shape[1:])} for one transition")
-        host["obs"][pos] = obs
-        host["actions"][pos] = action
-        host["rewards"][pos] = reward
-        host["next_obs"][pos] = next_obs
-        host["dones"][pos] = float(terminated or (self.timeout_as_terminal and truncated))
+        self._write_row(obs, action, reward, next_obs, float(terminated or (self.timeout_as_terminal and truncated)))
+
+    def _write_row(self, obs, action, reward, next_obs, done: float) -> None:
+        """One row at the write position: through the numpy views on the CPU, as tensors elsewhere."""
+        pos = self.pos
+        if self._host is not None:
+            for name, value in zip(Batch._fields, (obs, action, reward, next_obs, done)):
+                self._host[name][pos] = value
+        else:
+            for name, value in zip(Batch._fields, (obs, action, reward, next_obs, done)):
+                getattr(self, name)[pos] = torch.as_tensor(value, dtype=torch.float32, device=self.device)
         self.pos = (pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
+
+    def _add_to_window(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+        """Hold the transition until its n-step return is known; write the rows that now are."""
+        row = []
+        for name, value in (("obs", obs), ("actions", action), ("rewards", reward), ("next_obs", next_obs),
+                            ("terminated", terminated), ("truncated", truncated)):
+            # A copy (np.array copies): an env may hand the same array back, changed, at the next step.
+            array = np.array(value.cpu() if isinstance(value, torch.Tensor) else value, dtype=np.float32)
+            expected = getattr(self, "dones" if name in ("terminated", "truncated") else name).shape[1:]
+            if array.shape != expected:
+                raise ValueError(f"ReplayBuffer.add: {name} has shape {list(array.shape)}; with n_step="
+                                 f"{self.n_step} it takes one transition at a time, {name} {list(expected)}")
+            row.append(array)
+        obs, action, reward, next_obs, terminated, truncated = row
+        self._window.append((obs, action, float(reward), next_obs, bool(terminated), bool(truncated)))
+        if terminated or truncated:  # the episode's last transitions: each return ends here
+            while self._window:
+                self._write_oldest()
+        elif len(self._window) == self.n_step:
+            self._write_oldest()
+
+    def _write_oldest(self) -> None:
+        """The window's oldest transition as a k-step one over the whole window (k = its length)."""
+        window, gamma = self._window, self.gamma
+        obs, action = window[0][:2]
+        _, _, _, next_obs, terminated, truncated = window[-1]
+        ret = sum(gamma**i * step[2] for i, step in enumerate(window))
+        ends = terminated or (self.timeout_as_terminal and truncated)
+        self._write_row(obs, action, ret, next_obs, 1.0 if ends else 1.0 - gamma ** (len(window) - 1))
+        window.popleft()
 
     def sample(self, batch_size: int) -> Batch:
         """Uniform with replacement; the indices are drawn on the buffer's device (no host sync)."""
@@ -135,22 +195,41 @@ class ReplayBuffer:
             torch.index_select(array, 0, idx, out=out[row, start:stop])
 
     def state_dict(self) -> dict:
-        """The filled part of the buffer, its write position and its sampler, as plain tensors and ints."""
+        """The filled part of the buffer, its write position, its sampler and (n_step > 1) the transitions
+        still waiting for their n steps, as plain tensors, ints and floats."""
+        columns = zip(*self._window) if self._window else [()] * 6
+        window = {name: torch.as_tensor(np.array(values, dtype=np.float32)).reshape(-1, *shape)
+                  for (name, shape), values in zip(self._window_shapes().items(), columns)}
         return {
             **{name: array[: self.size].cpu() for name, array in self._arrays().items()},
             "capacity": self.capacity,
             "pos": self.pos,
             "size": self.size,
             "generator": self.generator.get_state(),
+            "n_step": self.n_step,
+            "gamma": self.gamma,
+            "window": window,
         }
 
     def load_state_dict(self, state: dict) -> None:
         """Restore a state_dict(); raises ValueError, leaving the buffer as it was, if it does not fit.
 
         A state of another capacity (a resumed run whose length changed) is loaded in the order its
-        transitions were added, keeping the newest ``capacity`` of them.
+        transitions were added, keeping the newest ``capacity`` of them. Its rows keep the returns they were
+        stored with (a state saved before n_step existed holds one-step ones); its waiting transitions are
+        restored where n_step is this buffer's, else dropped (at most n_step - 1 of them).
         """
         size, pos, capacity = state["size"], state["pos"], state["capacity"]
+        saved_n, saved_gamma = state.get("n_step", 1), state.get("gamma")
+        if saved_n > 1 and self.gamma is not None and saved_gamma != self.gamma:
+            raise ValueError(f"replay state holds {saved_n}-step returns discounted with gamma={saved_gamma}; "
+                             f"this buffer's gamma is {self.gamma}")
+        window = state.get("window") if saved_n == self.n_step else None
+        for name, shape in self._window_shapes().items() if window else ():
+            if window[name].ndim != len(shape) + 1 or tuple(window[name].shape[1:]) != shape \
+                    or len(window[name]) != len(window["obs"]) or len(window["obs"]) >= self.n_step:
+                raise ValueError(f"replay state's waiting {name!r} has shape {list(window[name].shape)}; this "
+                                 f"buffer needs [m{''.join(f', {d}' for d in shape)}] with m < n_step={self.n_step}")
         if not all(type(v) is int for v in (size, pos, capacity)) or not (0 <= size <= capacity and 0 <= pos < capacity):
             raise ValueError(f"replay state has capacity={capacity!r}, size={size!r} and pos={pos!r}; they must "
                              "be integers with 0 <= size <= capacity and 0 <= pos < capacity")
@@ -175,9 +254,19 @@ class ReplayBuffer:
                 array[:kept] = oldest_first[size - kept :].to(self.device)
             self.pos, self.size = kept % self.capacity, kept
         self.generator.set_state(state["generator"])
+        self._window.clear()
+        columns = [window[name] for name in self._window_shapes()] if window else []
+        for obs, action, reward, next_obs, terminated, truncated in zip(*columns):
+            self._window.append((obs.numpy(), action.numpy(), float(reward), next_obs.numpy(), bool(terminated),
+                                 bool(truncated)))
 
     def _arrays(self) -> dict[str, torch.Tensor]:
         return {name: getattr(self, name) for name in Batch._fields}
+
+    def _window_shapes(self) -> dict[str, tuple[int, ...]]:
+        """The row shape of each column of the waiting transitions, in the window's tuple order."""
+        obs, act = tuple(self.obs.shape[1:]), tuple(self.actions.shape[1:])
+        return {"obs": obs, "actions": act, "rewards": (), "next_obs": obs, "terminated": (), "truncated": ()}
 
     def _as_rows(self, name: str, values: object) -> torch.Tensor:
         """One transition or a leading batch axis, as float32 rows shaped like the array ``name``."""

@@ -3,6 +3,14 @@
 Read top to bottom: the losses are small functions, and ``SAC.update`` strings them together in the
 order of one gradient step (critic, actor, temperature, target). Nothing in ``update`` copies a value
 to the host: the losses are summed into a device tensor that ``metrics()`` reads once when asked.
+
+Options (SACConfig, all off by default; docs/agent.md#options-for-more-learning-per-second):
+- ``n_step``: the replay buffer stores n-step returns (replay.py); the update is unchanged;
+- ``critic_layer_norm``: RLPD's layer-normalised critic (networks.TwinQ);
+- ``crossq``: CrossQ (Bhatt et al. 2024): a batch-renormalised critic, (s, a) and (s', a') through it in one
+  forward pass so that both share the batch's statistics, and no target network (tau = 1);
+- ``policy_delay``: the actor and temperature step every n-th update only (CrossQ: 3);
+- ``adam_beta1``: Adam's first-moment decay (CrossQ: 0.5).
 """
 
 from __future__ import annotations
@@ -20,6 +28,7 @@ from trifinger_mj.agent.networks import Actor, TwinQ
 from trifinger_mj.agent.replay import Batch
 
 METRIC_NAMES = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "q_mean", "entropy")
+CRITIC_METRICS = ("critic_loss", "alpha", "q_mean")  # every update has them; the others come with actor steps
 # Eager updates before a CUDA graph is captured: Adam creates its state and cuBLAS its workspaces lazily.
 GRAPH_WARMUP_UPDATES = 3
 
@@ -201,17 +210,21 @@ class SAC(GraphedUpdates):
 
         self.action_low, self.action_high = low, high
         self.actor = Actor(obs_dim, act_dim, config.hidden_sizes, low, high).to(self.device)
-        self.critic = TwinQ(obs_dim, act_dim, config.hidden_sizes).to(self.device)
+        self.critic = TwinQ(obs_dim, act_dim, config.hidden_sizes, layer_norm=config.critic_layer_norm,
+                            batch_renorm=config.crossq).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         # Loads copy into these tensors in place, so the lists stay valid for the agent's lifetime.
         self._actor_params = list(self.actor.parameters())
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
+        # The Polyak step moves the batch-renormalisation statistics too (CrossQ's soft_update does).
+        self._polyak_online = self._critic_params + list(self.critic.buffers())
+        self._polyak_target = self._target_params + list(self.critic_target.buffers())
         self.log_alpha = torch.nn.Parameter(torch.tensor(math.log(config.alpha), device=self.device))
         self.target_entropy = -float(act_dim) if config.target_entropy is None else config.target_entropy
 
         # fused: one kernel per optimizer step; capturable keeps Adam's step count on the GPU for graphs.
-        adam = dict(lr=config.lr, fused=True, capturable=config.cuda_graph)
+        adam = dict(lr=config.lr, betas=(config.adam_beta1, 0.999), fused=True, capturable=config.cuda_graph)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), **adam)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), **adam)
         # Present even with a fixed temperature (then never stepped), so every agent has the same parts.
@@ -220,7 +233,9 @@ class SAC(GraphedUpdates):
         self.num_updates = 0
         self.actor_frozen = False  # critic-only updates (set_actor_frozen)
         self._metric_sums = torch.zeros(len(METRIC_NAMES), device=self.device)
+        self._critic_metric_rows = torch.tensor([METRIC_NAMES.index(n) for n in CRITIC_METRICS], device=self.device)
         self._metric_count = 0
+        self._actor_metric_count = 0  # updates with an actor step since metrics() (fewer with policy_delay)
         self.discard_graph()
 
     @classmethod
@@ -273,19 +288,33 @@ class SAC(GraphedUpdates):
             self._update_graphed(batch)
         else:
             self._update(batch)
-        self.num_updates += 1
         self._metric_count += 1
+        self._actor_metric_count += self._actor_steps_now()
+        self.num_updates += 1
+
+    def _actor_steps_now(self) -> bool:
+        """Whether this update steps the actor and temperature: every policy_delay-th one (the 3rd, 6th, ...)."""
+        return (self.num_updates + 1) % self.config.policy_delay == 0
 
     def _update(self, batch: Batch) -> None:
         cfg = self.config
         alpha = self.alpha
 
-        # Critic: regress both Q networks on the soft target from the Polyak-averaged critic.
+        # Critic: regress both Q networks on the soft target from the Polyak-averaged critic; with crossq, from
+        # the critic itself: (s, a) and (s', a') go through it as one batch, normalised by the same batch
+        # statistics, and the target from the (s', a') half is held constant.
         with torch.no_grad():
             next_action, next_log_prob = self.actor.sample(batch.next_obs)
-            next_q = self.critic_target(batch.next_obs, next_action)
+        if cfg.crossq:
+            both = self.critic(torch.cat([batch.obs, batch.next_obs]), torch.cat([batch.actions, next_action]),
+                               train=True)
+            q, next_q = both.chunk(2, dim=-1)
+        else:
+            with torch.no_grad():
+                next_q = self.critic_target(batch.next_obs, next_action)
+            q = self.critic(batch.obs, batch.actions)
+        with torch.no_grad():
             target = td_target(batch.rewards, batch.dones, next_q, next_log_prob, alpha, cfg.gamma)
-        q = self.critic(batch.obs, batch.actions)
         loss_q = critic_loss(q, target)
         clear_grads(self._critic_params)
         loss_q.backward()
@@ -295,29 +324,36 @@ class SAC(GraphedUpdates):
         # toward the target entropy from the same actions. The two losses share no parameters (alpha is
         # detached in one, log pi in the other), so one backward pass serves both.
         # A frozen actor still computes its losses, for the metrics, but takes no step.
-        with torch.set_grad_enabled(not self.actor_frozen):
-            action, log_prob = self.actor.sample(batch.obs)
-            q_pi = self.critic(batch.obs, action, detach_params=True)
-            loss_pi = actor_loss(log_prob, q_pi, alpha)
-            loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
-        if not self.actor_frozen:
-            clear_grads(self._actor_params + [self.log_alpha])
-            (loss_pi + loss_alpha if cfg.learn_alpha else loss_pi).backward()
-            adam_step(self.actor_optimizer)
-            if cfg.learn_alpha:
-                adam_step(self.alpha_optimizer)
+        actor_steps = self._actor_steps_now()
+        if actor_steps:
+            with torch.set_grad_enabled(not self.actor_frozen):
+                action, log_prob = self.actor.sample(batch.obs)
+                q_pi = self.critic(batch.obs, action, detach_params=True)
+                loss_pi = actor_loss(log_prob, q_pi, alpha)
+                loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
+            if not self.actor_frozen:
+                clear_grads(self._actor_params + [self.log_alpha])
+                (loss_pi + loss_alpha if cfg.learn_alpha else loss_pi).backward()
+                adam_step(self.actor_optimizer)
+                if cfg.learn_alpha:
+                    adam_step(self.alpha_optimizer)
 
-        polyak_update(self._target_params, self._critic_params, cfg.tau)
+        polyak_update(self._polyak_target, self._polyak_online, cfg.tau)
 
         with torch.no_grad():
-            self._metric_sums += torch.stack([loss_q, loss_pi, loss_alpha, alpha, q.mean(), -log_prob.mean()])
+            if actor_steps:
+                self._metric_sums += torch.stack([loss_q, loss_pi, loss_alpha, alpha, q.mean(), -log_prob.mean()])
+            else:
+                self._metric_sums.index_add_(0, self._critic_metric_rows, torch.stack([loss_q, alpha, q.mean()]))
 
     def metrics(self) -> dict[str, float]:
-        """Means over the updates since the last call (one host sync), the update count and learning rate."""
+        """Means over the updates since the last call (one host sync), the update count and learning rate.
+        With policy_delay, the actor's metrics average over its steps, and are left out while it took none."""
         counters = {"updates": float(self.num_updates), "lr": float(self.critic_optimizer.param_groups[0]["lr"])}
         if self._metric_count == 0:
             return counters
-        means = (self._metric_sums / self._metric_count).tolist()
+        counts = [self._metric_count if name in CRITIC_METRICS else self._actor_metric_count for name in METRIC_NAMES]
+        sums = self._metric_sums.tolist()
         self._metric_sums.zero_()
-        self._metric_count = 0
-        return {**dict(zip(METRIC_NAMES, means)), **counters}
+        self._metric_count = self._actor_metric_count = 0
+        return {**{name: s / n for name, s, n in zip(METRIC_NAMES, sums, counts) if n}, **counters}
