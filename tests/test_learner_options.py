@@ -467,3 +467,54 @@ def test_the_loop_trains_and_resumes_with_an_n_step_buffer(tmp_path, monkeypatch
     assert replay["n_step"] == 3 and replay["size"] == 150  # 25-step episodes: every row written at its end
     assert sorted(set(np.round(replay["dones"].tolist(), 6))) == [0.0, round(1 - agent.gamma, 6),
                                                                    round(1 - agent.gamma**2, 6)]
+
+
+# --- the learning bench -----------------------------------------------------------------------------------
+
+
+def fake_run(folder, episodes, evaluations, n_step=1, learning_starts=100, final=None):
+    """A finished run's files as train and evaluate write them: episodes [(env_step, wall_time)], evaluations
+    [(env_step, fractional success)], its replay buffer's n_step, the final held-out evaluation."""
+    import json
+
+    import yaml
+
+    from trifinger_mj.bench import learning
+
+    folder.mkdir(parents=True)
+    (folder / "config.yaml").write_text(yaml.safe_dump({"agent": {"n_step": 3, "learning_starts": learning_starts}}))
+    (folder / "episodes.csv").write_text("env_step,wall_time\n" + "".join(f"{s},{w}\n" for s, w in episodes))
+    (folder / "evaluations.csv").write_text("env_step,fractional_success_mean\n"
+                                            + "".join(f"{s},{v}\n" for s, v in evaluations))
+    (folder / "summary.json").write_text(json.dumps({"env_steps": episodes[-1][0], "wall_time_s": episodes[-1][1]}))
+    (folder / "checkpoints").mkdir()
+    torch.save({"n_step": n_step}, folder / "checkpoints" / "replay.pt")
+    if final is not None:
+        (folder / "eval").mkdir()
+        (folder / "eval" / "results.json").write_text(json.dumps({
+            "meta": {"episodes": 100, "seed": learning.HELD_OUT_SEED},
+            "splits": {"in": {"fractional_success_mean": final, "success_mean": 0.5}}}))
+
+
+def test_the_bench_measures_time_to_each_threshold_and_the_final_evaluation(tmp_path):
+    from trifinger_mj.bench import learning
+
+    episodes = [(125 * k, 0.5 * k) for k in range(1, 81)]  # 250 env steps/s
+    fake_run(tmp_path / "a", episodes, [(5000, 0.3), (7500, 0.85), (10000, 0.7)], final=0.8)
+    run = learning.measure_run(tmp_path / "a", (0.5, 0.8, 0.9), episodes=100)
+    assert run["reached"] == {0.5: (7500, 0.5), 0.8: (7500, 0.5), 0.9: (None, None)}  # 30 s = 0.5 min
+    assert run["final"] == 0.8 and run["steps_per_s"] == pytest.approx(250.0)
+    assert learning.learning_rate_of(tmp_path / "a") == pytest.approx(250.0)
+    slow = {**run, "reached": {0.5: (10000, 0.7), 0.8: (None, None), 0.9: (None, None)}}
+    assert learning.median_time([run, slow, run], 0.5) == (0.5, 7500.0, 3)
+    assert learning.median_time([run, slow, slow], 0.8) == (np.inf, np.inf, 1)  # the median seed never got there
+
+
+def test_the_bench_stops_where_the_n_step_returns_did_not_reach_the_run(tmp_path):
+    from trifinger_mj.bench import learning
+
+    episodes = [(125, 1.0), (250, 2.0)]
+    fake_run(tmp_path / "one_step", episodes, [(250, 0.0)], n_step=1)
+    fake_run(tmp_path / "three_step", episodes, [(250, 0.0)], n_step=3)
+    assert "must build its ReplayBuffer with n_step=cfg.n_step" in learning.check_options(tmp_path / "one_step")
+    assert learning.check_options(tmp_path / "three_step") is None

@@ -12,6 +12,7 @@ BENCHMARKS = {  # each module's docstring, first line, shortened
     "train": "where a training run's time goes: updates, acting, simulation, replay, evaluation, logging",
     "population": "env steps/s per member of K seeds trained in one process, against single runs",
     "finetune": "learning, not speed: does fine-tuning keep a source's level? transfer variants, tasks, seeds",
+    "learning": "learning per second: the SAC's options beside cpu_fast, the same wall time, two tasks, seeds",
 }
 HELP = "\n".join([
     USAGE, "", "Measures this machine; docs/benchmarks.md has the numbers and the commands behind them.", "",
