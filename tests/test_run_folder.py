@@ -1,8 +1,9 @@
 """A run folder stays consistent through any sequence of launches, kills, reruns and extensions: one process
-per folder, the same folder for a run and its sweep, extension in place, TensorBoard without duplicates."""
+per folder, no process left behind by a killed sweep, the same folder for a run and its sweep, extension in place, TensorBoard without duplicates."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -12,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from trifinger_mj.run_lock import RunFolderBusy, RunLock
+from trifinger_mj.run_lock import RunFolderBusy, RunLock, holder
 from trifinger_mj.training import train
 
 from test_train_cli import TINY, run_cli
@@ -26,6 +27,44 @@ def hold_lock(run_dir: Path) -> subprocess.Popen:
     holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(run_dir)], stdout=subprocess.PIPE, text=True)
     assert holder.stdout.readline().strip() == "locked"
     return holder
+
+
+def descendants(pid: int) -> list[int]:
+    """The processes below `pid` now (children, theirs, ...), from /proc."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            children.setdefault(int(stat[stat.rindex(")") + 2:].split()[1]), []).append(int(entry))
+    found, todo = [], [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.append(child)
+            todo.append(child)
+    return found
+
+
+def alive(pid: int) -> bool:
+    """Running (a zombie, dead but not yet reaped, is not)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat[stat.rindex(")") + 2] != "Z"
+
+
+def wait_until_gone(pids: list[int], seconds: float) -> list[int]:
+    """Wait up to `seconds` for `pids` to end; SIGKILL and return those still alive then (the test's own)."""
+    deadline = time.monotonic() + seconds
+    while any(alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = [p for p in pids if alive(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    return left
 
 
 def test_a_second_process_fails_at_once_and_a_killed_ones_lock_is_taken_over(tmp_path):
@@ -59,6 +98,26 @@ def test_the_cli_refuses_a_busy_folder_without_touching_it(tmp_path):
     after = {p: p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file() and p.name != "run.lock"}
     assert {p: t for p, t in after.items() if ".hydra" not in str(p)} == \
         {p: t for p, t in before.items() if ".hydra" not in str(p)}
+
+
+def test_a_killed_sweep_takes_its_workers_down_with_it(tmp_path):
+    # kill -9 of a parallel sweep's process: its joblib workers stop within a second or so, each run with a
+    # checkpoint (they stop as SIGTERM stops a run), instead of training on under PID 1.
+    output = tmp_path / "sweep.log"
+    sweep = subprocess.Popen([sys.executable, "-m", "trifinger_mj.train", "-m", "hydra/launcher=local", "seed=0,1", *TINY,
+                              "total_steps=1000000", "quiet=true", f"out_dir={tmp_path / 'runs'}"], cwd=tmp_path,
+                             stdout=open(output, "w"), stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 240
+    while len(list(tmp_path.rglob("episodes.csv"))) < 2:  # both jobs are training
+        assert sweep.poll() is None and time.monotonic() < deadline, output.read_text()
+        time.sleep(0.2)
+    processes = descendants(sweep.pid)
+    sweep.kill()
+    sweep.wait()
+    assert wait_until_gone(processes, 30) == []
+    for log in sorted(tmp_path.rglob("train.log")):
+        assert "stopped by signal 15" in log.read_text().splitlines()[-1], log
+        assert holder(log.parent) is None and (log.parent / "checkpoints" / "latest.pt").is_file()
 
 
 def test_a_population_refuses_if_any_member_folder_is_busy(tmp_path):

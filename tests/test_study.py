@@ -22,8 +22,10 @@ import pytest
 import yaml
 
 from trifinger_mj import analyze, study, study_report
-from trifinger_mj.agent import SAC, WHOLE_MODEL, SACConfig, load
+from trifinger_mj.agent import SAC, WHOLE_MODEL, SACConfig, load, save
 from trifinger_mj.paths import data_dir
+
+from test_run_folder import descendants, hold_lock, wait_until_gone
 
 TINY = data_dir("conf") / "study" / "tiny.yaml"
 SMALL = data_dir("conf") / "study" / "small.yaml"
@@ -322,6 +324,68 @@ def test_a_killed_run_resumes_where_it_stopped(tmp_path):
     assert steps == sorted(set(steps)) and steps[-1] == 3000  # no gap, no duplicated steps
     other = next(r for r in plan.runs if r.key == "goal/scratch/seed=1")
     assert not other.run_dir.exists()  # --select left it alone
+
+
+@pytest.mark.parametrize("stop", [signal.SIGKILL, signal.SIGTERM])
+def test_a_stopped_study_leaves_no_process_behind(tmp_path, stop):
+    # The pre-training sweep (2 joblib workers under `train -m`) is training when the study is killed (kill -9)
+    # or stopped (SIGTERM): every process under the study ends, each run with a checkpoint, at once (kill -9)
+    # or before the study itself exits (SIGTERM).
+    data = yaml.safe_load(TINY.read_text())
+    data["pretrain"]["fixed"]["total_steps"] = 1_000_000
+    path = tmp_path / "long.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    output = tmp_path / "study.log"
+    proc = subprocess.Popen([sys.executable, "-m", "trifinger_mj.study", "--config", str(path), *dirs(tmp_path)],
+                            stdout=open(output, "w"), stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 300
+    while len(list((tmp_path / "runs").rglob("episodes.csv"))) < 2:  # both jobs are training
+        assert proc.poll() is None and time.monotonic() < deadline, output.read_text()
+        time.sleep(0.2)
+    processes = descendants(proc.pid)
+    proc.send_signal(stop)
+    assert proc.wait(timeout=120) == (-signal.SIGKILL if stop == signal.SIGKILL else 130), output.read_text()
+    assert wait_until_gone(processes, 20 if stop == signal.SIGKILL else 2) == [], output.read_text()
+    logs = sorted((tmp_path / "runs").rglob("train.log"))
+    assert len(logs) == 2 and all("stopped by signal 15" in log.read_text() for log in logs)
+    assert "FAILED" not in output.read_text()
+
+
+def test_a_rerun_that_finds_a_run_in_use_says_it_is_still_running(tmp_path):
+    plan = study.build_plan(study.load_study(TINY), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    run = next(r for r in plan.runs if r.key == "goal/scratch/seed=0")
+    holder = hold_lock(run.run_dir)  # e.g. an earlier sitting's job, still training
+    try:
+        result = subprocess.run([sys.executable, "-m", "trifinger_mj.study", "tiny", *dirs(tmp_path),
+                                 "--select", run.key], capture_output=True, text=True, timeout=300)
+        assert study.run_state(run, set()) == "running"
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    out = result.stdout + result.stderr
+    assert f"{run.key}: still running in another process (pid {holder.pid} on " in out
+    assert "FAILED" not in out and " start " not in out
+    assert sorted(p.name for p in run.run_dir.iterdir()) == ["run.lock"]  # not launched into it
+
+
+def test_status_counts_a_run_as_running_while_its_lock_is_held_and_resumes_from_its_checkpoint(tmp_path):
+    plan = study.build_plan(study.load_study(TINY), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    run = plan.runs[0]
+    (run.run_dir / "checkpoints").mkdir(parents=True)
+    # killed at env step 1,050 just now, its last checkpoint at 1,000: fresh files, no process
+    (run.run_dir / "episodes.csv").write_text("env_step,episode\n1000,40\n1050,42\n")
+    agent = SAC(56, 9, SACConfig(device="cpu", hidden_sizes=(32, 32)))
+    save(run.run_dir / "checkpoints" / "latest.pt", agent, extra={"loop": {"env_steps": 1000}})
+    assert study.run_state(run, set()) == "interrupted"
+    assert f"{run.key:<32} {run.total_steps:>9,} steps  interrupted at step 1,000: resumes" in \
+        study.dry_run_text(plan, plan.runs)
+    holder = hold_lock(run.run_dir)
+    try:
+        assert study.run_state(run, set()) == "running"
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    assert study.run_state(run, set()) == "interrupted"
 
 
 def test_runner_starts_each_job_once_its_dependency_is_done_and_skips_what_waits_on_a_failure(tmp_path, capsys):

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from trifinger_mj import metrics
+from trifinger_mj.lifetime import stop_with_launcher
 
 METRICS = ("fractional_success", "mean_fractional_success", "success", "return")
 _SEED_DIR = re.compile(r"^seed=(\d+)$")
@@ -395,6 +396,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--target-stage-only", action="store_true", help="drop earlier curriculum stages")
     parser.add_argument("--out", type=Path, help="output directory (default: the first DIR/analysis)")
     args = parser.parse_args(argv)
+    stop_with_launcher()  # under a study: stop when it dies
     try:
         runs = find_runs(args.dirs, args.metric, args.target_stage_only)
         if not runs:

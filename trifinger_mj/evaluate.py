@@ -37,6 +37,7 @@ from trifinger_mj.analyze import plot_trace
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import episodes_of, run_episodes, settle_times, start_sensitivity, summarize
 from trifinger_mj.config import TrainConfig, config_from_dict
+from trifinger_mj.lifetime import stop_with_launcher
 from trifinger_mj.transfer import CHECKPOINT_NAMES, resolve_source
 
 SPLIT_FIELDS = ("split", "episodes", "fractional_success_mean", "fractional_success_std",
@@ -249,6 +250,7 @@ def main(argv: list[str] | None = None) -> int:
                         "replayed)")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
+    stop_with_launcher()  # under a study: stop when it dies
     if args.episodes < 1:
         parser.error(f"--episodes must be at least 1, got {args.episodes}")
     if args.video < 0:

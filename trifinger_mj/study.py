@@ -37,12 +37,13 @@ from typing import Any, Callable, Iterable, Mapping
 
 import yaml
 
+from trifinger_mj.lifetime import child_env
 from trifinger_mj.paths import data_dir
+from trifinger_mj.run_lock import holder
 
 PHASES = ("pretrain", "target", "evaluate", "report")
 TARGET_TASKS = ("size", "goal", "mass")  # the paper's tasks 1, 2, 3
 PHYSICS_DT = 0.004  # s per physics step (trifinger_mj.env)
-ACTIVE_SECONDS = 120  # a run whose logs changed this recently counts as running
 CONTROLLED_KEYS = ("seed", "out_dir", "transfer.source", "population")  # set by the study, not by its YAML
 
 TOP_KEYS = {
@@ -678,14 +679,26 @@ def _latest_mtime(paths: Iterable[Path]) -> float:
     return max((p.stat().st_mtime for p in paths if p.exists()), default=0.0)
 
 
+def resume_step(run: RunSpec) -> int | None:
+    """The env step an unfinished run resumes from: its latest checkpoint's (0: none, it starts over), or
+    None if that checkpoint cannot be read."""
+    latest = run.run_dir / "checkpoints" / "latest.pt"
+    if not latest.is_file():
+        return 0
+    from trifinger_mj.agent.checkpoint import read_extra
+
+    try:
+        return int(read_extra(latest)["loop"]["env_steps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def run_state(run: RunSpec, running: set[str]) -> str:
-    """done, running, interrupted (resumes from its checkpoint), or left (not started)."""
+    """done, running (a process holds its lock, or this study's job trains it), interrupted (resumes from its
+    checkpoint), or left (not started)."""
     if run_done(run):
         return "done"
-    if run.key in running:
-        return "running"
-    files = [run.run_dir / "episodes.csv", run.run_dir / "train.log", run.run_dir / "checkpoints" / "latest.pt"]
-    if time.time() - _latest_mtime(files) < ACTIVE_SECONDS:
+    if run.key in running or holder(run.run_dir) is not None:
         return "running"
     if (run.run_dir / "checkpoints" / "latest.pt").exists() or (run.run_dir / "episodes.csv").exists():
         return "interrupted"
@@ -977,7 +990,10 @@ def dry_run_text(plan: Plan, runs: list[RunSpec]) -> str:
             if state != "done" and run.source is not None and not run_done(run.source):
                 state = f"blocked until {run.source.key} finishes"
             elif state == "interrupted":
-                state = f"interrupted at step {last_step(run):,}: resumes"
+                step = resume_step(run)
+                state = ("interrupted before its first checkpoint: starts over" if step == 0 else
+                         f"interrupted at step {step:,}: resumes" if step else
+                         "interrupted; its checkpoints/latest.pt cannot be read (its rerun says what to do)")
             lines.append(f"  {run.key:<32} {run.total_steps:>9,} steps  {state}")
             lines.append(f"      {run.run_dir}")
             if plan.pooled(run) and run.seed != min(plan.study.seeds):
@@ -1014,7 +1030,8 @@ def dry_run_text(plan: Plan, runs: list[RunSpec]) -> str:
 
 class Runner:
     """Starts commands, `lanes` at a time, each in its own process group with its output in a log file; on
-    SIGINT/SIGTERM sends SIGTERM to each of them (a training run checkpoints and exits) and stops."""
+    SIGINT/SIGTERM sends SIGTERM to each of them (a training run checkpoints and exits) and stops. The
+    commands stop when the study dies, kill -9 included (trifinger_mj/lifetime.py), and so do their workers."""
 
     def __init__(self, plan: Plan, lock_path: Path) -> None:
         self.plan = plan
@@ -1040,10 +1057,12 @@ class Runner:
     def run(self, jobs: list[tuple[str, list[str], Path]], lanes: int, describe,
             ready: Callable[[str], bool] = lambda name: True,
             on_done: Callable[[str, int, float], None] = lambda name, code, seconds: None,
+            busy: Callable[[str], str | None] = lambda name: None,
             ) -> dict[str, tuple[int, float]]:
         """Run (name, command, log) jobs, each once `ready(name)` holds (the first ready one in the queue takes
         a free lane), calling `on_done(name, exit code, seconds)` as each ends; returns name -> (exit code,
-        seconds). Jobs that never became ready have no result."""
+        seconds). Jobs that never became ready have no result. A job that fails while `busy(name)` names
+        another process training its runs is reported as still running there, not as failed."""
         queue, results, started = list(jobs), {}, {}
         logs = {}
         try:
@@ -1059,7 +1078,7 @@ class Runner:
                     logs[name].write(f"$ {shlex.join(command)}\n")
                     logs[name].flush()
                     self.running[name] = subprocess.Popen(command, stdout=logs[name], stderr=subprocess.STDOUT,
-                                                          start_new_session=True)
+                                                          start_new_session=True, env=child_env())
                     started[name] = time.monotonic()
                     self.write_state()
                     print(f"{time.strftime('%H:%M:%S')} start  {describe(name)} "
@@ -1075,8 +1094,15 @@ class Runner:
                     del self.running[name]
                     logs.pop(name).close()
                     self.write_state()
-                    status = "done " if proc.returncode == 0 else f"FAILED (exit {proc.returncode})"
-                    print(f"{time.strftime('%H:%M:%S')} {status} {describe(name)} in {duration(seconds)}", flush=True)
+                    elsewhere = busy(name) if proc.returncode else None
+                    if elsewhere:
+                        print(f"{time.strftime('%H:%M:%S')} still running {describe(name)}: in use by {elsewhere}",
+                              flush=True)
+                    else:
+                        status = ("done " if proc.returncode == 0 else "stopped" if self.stopping
+                                  else f"FAILED (exit {proc.returncode})")
+                        print(f"{time.strftime('%H:%M:%S')} {status} {describe(name)} in {duration(seconds)}",
+                              flush=True)
                     try:
                         on_done(name, proc.returncode, seconds)
                     except Exception as err:  # noqa: BLE001 - a failed export must not orphan the other jobs
@@ -1104,7 +1130,7 @@ def _safe(name: str) -> str:
 def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs: list[RunSpec]) -> list[str]:
     """Train the unfinished runs of `phases`, each once its source has finished (with launch: runs, a
     fine-tuning job starts as soon as its pre-training has, while the other lanes train what needs none);
-    returns problems (failed or blocked runs)."""
+    returns problems (failed or blocked runs, and runs still running in another process)."""
     study = plan.study
     todo, problems = [], []
     for run in runs:
@@ -1114,6 +1140,7 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
             problems.append(f"{run.key}: not started, its source {run.source.key} has not finished")
             continue
         todo.append(run)
+    problems += _leave_out_runs_in_use(plan, todo)
     phase = "+".join(phases)
     if not todo:
         for name in phases:
@@ -1157,17 +1184,29 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
         if name in evaluations and code == 0:  # a failed evaluation is retried (and reported) by its phase
             _after_evaluation(plan, evaluations[name], seconds)
 
+    def busy(name: str) -> str | None:
+        """Who else trains the job's runs (taken by another process since the check above), if anyone."""
+        if name in evaluations:
+            return None
+        return next((line for run in members[name] if (line := holder(run.run_dir))), None)
+
     seconds = training_seconds(plan, todo, rates, remaining=True)
     print(f"phase {phase}: training {len(todo)} runs ({sum(r.total_steps for r in todo):,} env steps; "
           f"about {duration(seconds)}); logs in {log_dir}")
-    results = runner.run(jobs, lanes, describe, ready, on_done)
+    results = runner.run(jobs, lanes, describe, ready, on_done, busy)
+    if runner.stopping:
+        _wait_until_stopped([run for name, unit in batches if name in results for run in unit])
     for name, unit in batches:
         for run in unit:
             if run_done(run):
                 continue
             code = results.get(name, (None, 0))[0]
             log = log_dir / f"{_safe(name)}.log"
-            if not run.run_dir.exists() and code == 0:
+            elsewhere = holder(run.run_dir) if code else None
+            if elsewhere:
+                problems.append(f"{run.key}: still running in another process ({elsewhere}); not trained here: "
+                                "rerun the study once it has finished")
+            elif not run.run_dir.exists() and code == 0:
                 problems.append(f"{run.key}: the launcher finished but {run.run_dir} was not made; the run folder "
                                 f"naming of trifinger_mj.train may have changed (log: {log})")
             elif code is None and name not in results and run.source is not None and not run_done(run.source):
@@ -1178,6 +1217,43 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
                 problems.append(f"{run.key}: not finished (exit {code}); last lines of {log}:\n"
                                 + _tail(log, 8))
     return problems
+
+
+def _leave_out_runs_in_use(plan: Plan, todo: list[RunSpec]) -> list[str]:
+    """Take out of `todo` the runs another process trains (an earlier study's job, a run started by hand): a
+    launch would be refused. In a population the other members of the run's condition wait with it. Returns
+    what was left out, as problems."""
+    in_use = {run.key: line for run in todo if (line := holder(run.run_dir))}
+    problems = []
+    for unit in launch_units(plan, list(todo)):
+        taken = [run.key for run in unit if run.key in in_use]
+        if not taken:
+            continue
+        for run in unit:
+            todo.remove(run)
+            if run.key in in_use:
+                problem = (f"{run.key}: still running in another process ({in_use[run.key]}); not started here: "
+                           "rerun the study once it has finished")
+            else:
+                problem = f"{run.key}: not started: it trains in one process with {taken[0]}, which is still running"
+            print(problem, flush=True)
+            problems.append(problem)
+    return problems
+
+
+STOP_WAIT_S = 60.0
+
+
+def _wait_until_stopped(runs: list[RunSpec]) -> None:
+    """After a stop signal: wait until no process trains `runs` any more (a sweep's workers write their
+    checkpoints after its launcher has exited), so that the study exits with its runs stopped."""
+    deadline = time.monotonic() + STOP_WAIT_S
+    while any(holder(run.run_dir) for run in runs):
+        if time.monotonic() > deadline:
+            left = ", ".join(run.key for run in runs if holder(run.run_dir))
+            print(f"still stopping after {STOP_WAIT_S:g} s: {left}", flush=True)
+            return
+        time.sleep(0.2)
 
 
 def _tail(path: Path, lines: int) -> str:

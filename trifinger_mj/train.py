@@ -2,8 +2,8 @@
 
 The Hydra entry point: composes conf/, turns it into plain typed configs once, and hands them to
 trifinger_mj.training.train. Nothing below this file (and trifinger_mj/preflight.py, which checks the config
-before Hydra makes a run folder: exit status 2 on a bad value) sees Hydra or OmegaConf. `--help` shows
-conf/hydra/help/train.yaml.
+before Hydra makes a run folder: exit status 2 on a bad value) sees Hydra or OmegaConf. A sweep's jobs stop when
+the sweep's process dies (trifinger_mj/lifetime.py). `--help` shows conf/hydra/help/train.yaml.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from trifinger_mj.paths import data_dir
 from trifinger_mj.config import TrainConfig
+from trifinger_mj.lifetime import job, mark_launcher, stop_with_launcher
 from trifinger_mj.preflight import checked_config, config_error, remove_new_job_dir
 from trifinger_mj.run_lock import RunFolderBusy
 from trifinger_mj.training import RunSettingsError, TrainingError, train, train_population
@@ -54,8 +55,14 @@ OmegaConf.register_new_resolver("dirname", run_dirname, replace=True)
 
 @hydra.main(version_base="1.3", config_path=str(data_dir("conf")), config_name="config")
 def main(cfg: DictConfig) -> None:
+    stop_with_launcher()  # in a sweep's worker process: stop when the sweep (or the study above it) dies
+    with job():
+        train_job(cfg, Path(HydraConfig.get().runtime.output_dir))
+
+
+def train_job(cfg: DictConfig, run_dir: Path) -> None:
+    """Train the run (or with population=K its K members) whose folder Hydra has made at `run_dir`."""
     record = OmegaConf.to_container(cfg, resolve=True)
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         # Checked before Hydra made run_dir already (preflight.CheckBeforeRun); again here, where the job runs.
         config = checked_config(record)
@@ -115,4 +122,6 @@ def print_next_steps(config: TrainConfig, run_dirs: list[Path]) -> None:
 
 
 if __name__ == "__main__":
+    stop_with_launcher()  # under a study: stop when it dies
+    mark_launcher()  # a sweep's jobs stop when this process dies
     main()
