@@ -1,9 +1,11 @@
 """A run folder stays consistent through any sequence of launches, kills, reruns and extensions: one process
-per folder, no process left behind by a killed sweep, the same folder for a run and its sweep, extension in place, TensorBoard without duplicates."""
+per folder, a refused launch that changes nothing, no process left behind by a killed sweep, the same folder
+for a run and its sweep, extension in place, TensorBoard without duplicates."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -16,7 +18,7 @@ import yaml
 from trifinger_mj.run_lock import RunFolderBusy, RunLock, holder
 from trifinger_mj.training import train
 
-from test_train_cli import TINY, run_cli
+from test_train_cli import TINY, assert_config_error, run_cli
 from test_training import _tensorboard_steps, crash_at, read_csv, tiny_config
 
 HOLD_LOCK = "import sys, time; from trifinger_mj.run_lock import RunLock\nwith RunLock(sys.argv[1]):\n" \
@@ -27,6 +29,11 @@ def hold_lock(run_dir: Path) -> subprocess.Popen:
     holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(run_dir)], stdout=subprocess.PIPE, text=True)
     assert holder.stdout.readline().strip() == "locked"
     return holder
+
+
+def tree(root: Path) -> dict[str, bytes | None]:
+    """Every folder (None) and file (its bytes) under `root`."""
+    return {str(p.relative_to(root)): None if p.is_dir() else p.read_bytes() for p in sorted(root.rglob("*"))}
 
 
 def descendants(pid: int) -> list[int]:
@@ -87,17 +94,73 @@ def test_a_second_process_fails_at_once_and_a_killed_ones_lock_is_taken_over(tmp
 def test_the_cli_refuses_a_busy_folder_without_touching_it(tmp_path):
     run_cli([*TINY, f"out_dir={tmp_path}"], tmp_path)
     run_dir = next(tmp_path.rglob("summary.json")).parent
-    before = {p: p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file() and p.name != "run.lock"}
     holder = hold_lock(run_dir)
+    before = tree(tmp_path)
     try:
         busy = run_cli([*TINY, "total_steps=300", f"out_dir={tmp_path}"], tmp_path, check=False)
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
-    assert busy.returncode == 1 and f"cannot train: {run_dir} is in use by pid {holder.pid}" in busy.stderr
-    after = {p: p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file() and p.name != "run.lock"}
-    assert {p: t for p, t in after.items() if ".hydra" not in str(p)} == \
-        {p: t for p, t in before.items() if ".hydra" not in str(p)}
+    lines = busy.stderr.strip().splitlines()
+    assert busy.returncode == 1 and len(lines) == 1, busy.stderr
+    assert lines[0].startswith(f"cannot train: {run_dir} is in use by pid {holder.pid}") and "still running" in lines[0]
+    assert tree(tmp_path) == before  # .hydra/overrides.yaml too: it still says total_steps=200
+
+
+def test_a_refused_launch_leaves_every_folder_as_it_found_it(tmp_path):
+    # A population's member seed=1 is training elsewhere; neither a single run of that seed, nor a sweep over
+    # it, nor the population (with seed=0's folder not there yet) may write anything anywhere.
+    run_cli([*TINY, "population=2", f"out_dir={tmp_path}"], tmp_path)
+    first, second = sorted(p.parent for p in tmp_path.rglob("summary.json"))
+    holder = hold_lock(second)
+    try:
+        before = tree(tmp_path)
+        single = run_cli([*TINY, "seed=1", "total_steps=300", f"out_dir={tmp_path}"], tmp_path, check=False)
+        assert single.returncode == 1 and f"cannot train: {second} is in use by pid {holder.pid}" in single.stderr
+        assert tree(tmp_path) == before  # no .hydra/ in the member's folder
+        sweep = run_cli(["-m", "seed=0,1", *TINY, "total_steps=300", f"out_dir={tmp_path}"], tmp_path, check=False)
+        assert sweep.returncode == 1 and f"cannot train (job seed=1): {second} is in use" in sweep.stderr
+        assert tree(tmp_path) == before  # seed=0 was not extended either, and no multirun.yaml
+        shutil.rmtree(first)
+        before = tree(tmp_path)
+        population = run_cli([*TINY, "population=2", "total_steps=300", f"out_dir={tmp_path}"], tmp_path, check=False)
+        assert population.returncode == 1 and f"{second} is in use by pid {holder.pid}" in population.stderr
+        assert tree(tmp_path) == before and not first.exists()
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+
+
+def test_a_population_members_config_error_leaves_no_folder(tmp_path):
+    run_cli([*TINY, f"out_dir={tmp_path}/source"], tmp_path)  # seed 0 only: seed 1's source is missing
+    condition = next(Path(tmp_path, "source").rglob("summary.json")).parents[1]
+    target = [*TINY, "population=2", "transfer=whole", f"transfer.source='{condition}/seed=${{seed}}'",
+              f"out_dir={tmp_path}/target"]
+    result = run_cli(target, tmp_path, check=False)
+    assert_config_error(result, f"population member seed=1: transfer.source='{condition}/seed=1' does not exist")
+    assert not Path(tmp_path, "target").exists()
+    # where the job checks itself, after Hydra has made seed=0's folder, that folder goes again
+    result = run_cli(["~hydra.callbacks.check_config", *target], tmp_path, check=False)
+    assert_config_error(result, f"transfer.source='{condition}/seed=1' does not exist")
+    assert not any(Path(tmp_path, "target").iterdir())
+
+
+def test_a_damaged_checkpoint_is_one_line_saying_what_to_do_and_changes_nothing(tmp_path):
+    run_cli([*TINY, f"out_dir={tmp_path}"], tmp_path)
+    run_dir = next(tmp_path.rglob("summary.json")).parent
+    latest = run_dir / "checkpoints" / "latest.pt"
+    latest.write_bytes(latest.read_bytes()[:3000])  # truncated
+    before = tree(tmp_path)
+    for checks in ([], ["~hydra.callbacks.check_config"]):  # before Hydra makes anything, and in the job itself
+        result = run_cli([*checks, *TINY, "total_steps=300", f"out_dir={tmp_path}"], tmp_path, check=False)  # resumes
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 2 and len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+        assert lines[0].startswith(f"cannot train: {latest} is not a readable checkpoint")
+        assert lines[0].endswith(f"copy {run_dir / 'checkpoints' / 'best.pt'} (env step 200) over it to resume from "
+                                 "there, or delete it to start the run over")
+        assert (run_dir / "checkpoints" / "final.pt").exists() and (run_dir / "summary.json").exists()
+        if not checks:
+            assert tree(tmp_path) == before
 
 
 def test_a_killed_sweep_takes_its_workers_down_with_it(tmp_path):

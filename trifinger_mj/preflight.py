@@ -1,11 +1,15 @@
-"""What `python -m trifinger_mj.train` checks before it trains: a bad config exits with status 2 and one line
-naming the value and what is allowed, and leaves no run folder behind.
+"""What `python -m trifinger_mj.train` checks before it trains, so that a launch it refuses leaves every folder
+as it found it: a bad config exits with status 2 and one line naming the value and what is allowed; a run
+folder another process trains in exits with status 1 (it is still running); a checkpoint the run would
+resume from or be checked against that cannot be read, or that holds a run with other settings, exits with
+status 2 naming the file and what to do. With population=K every member's config and folder is checked.
 
 Hydra makes a job's folder (and writes .hydra/ into it, and an empty train.log where its own job logging is
 switched back on) before the task function runs, so the checks run before that, in a Hydra callback
 (conf/config.yaml, hydra.callbacks): at the start of a run, and at the start of a sweep for every one of its
-jobs. train.main checks again inside the job (a launcher may run
-it elsewhere) and removes the job's folder if Hydra has only just made it.
+jobs (one refused job refuses the sweep). train.main checks again inside the job (a launcher may run it
+elsewhere, and a folder may have been taken since) and removes the job's folder if Hydra has only just made
+it.
 """
 
 from __future__ import annotations
@@ -19,10 +23,14 @@ from typing import Any, Mapping, NoReturn
 
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
+from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 
 from trifinger_mj.agent import SAC
-from trifinger_mj.config import TrainConfig, config_from_dict
+from trifinger_mj.agent.checkpoint import read_extra
+from trifinger_mj.config import TrainConfig, changed_settings, config_from_dict, config_to_dict
+from trifinger_mj.run_lock import RunFolderBusy, check_free
+from trifinger_mj.training import RunSettingsError
 from trifinger_mj.transfer import apply_transfer
 
 # What Hydra writes into a job's folder before the task function runs.
@@ -47,45 +55,156 @@ def checked_config(record: Mapping[str, Any]) -> TrainConfig:
     return config
 
 
+def member_record(cfg: DictConfig, seed: int | None = None) -> dict[str, Any]:
+    """A composed config less its `hydra` node, resolved, as plain containers; with `seed`, a population
+    member's (whose `${seed}` in a setting is then its own seed)."""
+    task = copy.deepcopy(cfg)
+    with read_write(task), open_dict(task):
+        task.pop("hydra", None)
+        if seed is not None:
+            task.seed = seed
+    return OmegaConf.to_container(task, resolve=True)
+
+
+def member_configs(cfg: DictConfig) -> tuple[list[TrainConfig], list[dict[str, Any]]]:
+    """The checked config and resolved record of each run a launch trains: the run itself, or with
+    population=K the seeds seed..seed+K-1, each resolved with its own seed (e.g. transfer.source=.../seed=${seed}).
+    Raises ValueError or TypeError naming the value and, in a population, the member."""
+    record = member_record(cfg)
+    config = checked_config(record)
+    records, configs = [record], [config]
+    for k in range(1, record.get("population", 1)):
+        records.append(member_record(cfg, config.seed + k))
+        try:
+            configs.append(checked_config(records[-1]))
+        except (TypeError, ValueError) as err:
+            raise type(err)(f"population member seed={config.seed + k}: {err}") from None
+    return configs, records
+
+
+def member_dirs(run_dir: Path, configs: list[TrainConfig]) -> list[Path]:
+    """Each member's folder: the run's own, or in a population seed=K beside it for each member's seed (the
+    folder a single run of that seed uses)."""
+    if len(configs) == 1:
+        return [run_dir]
+    return [run_dir.parent / f"seed={config.seed}" for config in configs]
+
+
+class UnreadableCheckpoint(ValueError):
+    """A checkpoint the run would read is damaged (truncated, or not a checkpoint)."""
+
+
+def check_run_folders(configs: list[TrainConfig], run_dirs: list[Path]) -> None:
+    """What training would refuse in these folders, checked before anything is written: raises RunFolderBusy
+    if another process trains in one, UnreadableCheckpoint if a checkpoint the run may read (final.pt,
+    latest.pt) is damaged, RunSettingsError if a folder holds a run with other settings."""
+    for run_dir in run_dirs:
+        check_free(run_dir)
+    for config, run_dir in zip(configs, run_dirs):
+        final, latest = run_dir / "checkpoints" / "final.pt", run_dir / "checkpoints" / "latest.pt"
+        own = config_to_dict(config)
+        if final.exists():
+            changed = changed_settings(_saved_config(final), own)
+            if changed:
+                raise RunSettingsError(f"{run_dir} holds a finished run with other settings ({', '.join(changed)}); "
+                                       "train into another out_dir")
+        if latest.exists():  # what the run resumes from (a finished one's too, when it is extended)
+            changed = changed_settings(_saved_config(latest), own)
+            if changed:
+                raise RunSettingsError(f"{run_dir} holds a run with other settings ({', '.join(changed)}); resume it "
+                                       "with its own settings or train into another out_dir")
+
+
+def _saved_config(path: Path) -> dict[str, Any]:
+    """The settings training stored with a checkpoint; UnreadableCheckpoint if it is damaged."""
+    try:
+        extra = read_extra(path)
+    except ValueError as err:
+        reason = str(err).splitlines()[0].split(". ")[0]  # torch's unpickling errors run to a page
+        raise UnreadableCheckpoint(f"{reason}; {_instead(path)}") from None
+    if not isinstance(extra, dict) or not isinstance(extra.get("config"), dict):
+        raise UnreadableCheckpoint(f"{path} holds no run settings (it was not written by training); {_instead(path)}")
+    return extra["config"]
+
+
+def _instead(path: Path) -> str:
+    """What a user can do about a damaged checkpoint."""
+    if path.name == "final.pt":
+        return (f"delete it and {path.parents[1] / 'summary.json'}: the run then finishes again from "
+                "checkpoints/latest.pt")
+    best = path.parent / "best.pt"
+    try:
+        step = read_extra(best)["loop"]["env_steps"]
+    except (OSError, ValueError, KeyError, TypeError):  # no best.pt, or damaged too
+        return "delete it to start the run over, or train into another out_dir"
+    return f"copy {best} (env step {step:,}) over it to resume from there, or delete it to start the run over"
+
+
 def config_error(err: Exception, job: str = "") -> NoReturn:
     where = f" (job {job})" if job else ""
     print(f"config error{where}: {err}", file=sys.stderr)
     raise SystemExit(2)
 
 
+def refuse(err: Exception, job: str = "") -> NoReturn:
+    """A refused launch in one line: exit 1 for a folder in use (it is still running: try again later), 2 for
+    what the user must change (a config error, a damaged checkpoint, a folder that holds another run)."""
+    if not isinstance(err, (RunFolderBusy, UnreadableCheckpoint)):
+        config_error(err, job)
+    where = f" (job {job})" if job else ""
+    print(f"cannot train{where}: {err}", file=sys.stderr)
+    raise SystemExit(1 if isinstance(err, RunFolderBusy) else 2)
+
+
 def task_record(config: DictConfig) -> dict[str, Any] | None:
     """A composed config less its `hydra` node, resolved, as plain containers; None if it only resolves inside
     a job (an interpolation of the job's runtime)."""
-    task = copy.deepcopy(config)
-    with read_write(task), open_dict(task):
-        task.pop("hydra", None)
     try:
-        return OmegaConf.to_container(task, resolve=True)
+        return member_record(config)
     except Exception:  # noqa: BLE001 - whatever fails to resolve here is resolved, and reported, in the job
         return None
 
 
+def job_dir(config: DictConfig, *keys: str) -> Path | None:
+    """The folder Hydra will make for a job: the paths at `keys` joined (hydra.run.dir, or hydra.sweep.dir
+    and hydra.sweep.subdir), resolved as Hydra resolves them; None where they do not resolve here."""
+    hydra_config = HydraConfig.instance()
+    saved = hydra_config.cfg
+    try:
+        hydra_config.set_config(copy.deepcopy(config))  # what ${hydra:...} reads
+        return Path(*(str(OmegaConf.select(config, key)) for key in keys)).absolute()
+    except Exception:  # noqa: BLE001 - the job resolves it, and checks its folders, itself
+        return None
+    finally:
+        hydra_config.cfg = saved
+
+
 class CheckBeforeRun(Callback):
-    """Exits with status 2 on a bad config before Hydra makes any folder: on_run_start and on_multirun_start
-    come before it (on_job_start comes after)."""
+    """Exits before Hydra makes any folder, on a bad config or a launch that training would refuse:
+    on_run_start and on_multirun_start come before it (on_job_start comes after)."""
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        record = task_record(config)
-        if record is not None:
-            try:
-                checked_config(record)
-            except (TypeError, ValueError) as err:
-                config_error(err)
+        check_launch(config, job_dir(config, "hydra.run.dir"))
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         jobs = sweep_jobs(config)
         for overrides, job_config in jobs:
-            record = task_record(job_config)
-            if record is not None:
-                try:
-                    checked_config(record)
-                except (TypeError, ValueError) as err:  # the job named by what sets it apart from the others
-                    config_error(err, " ".join(o for o in overrides if any(o not in other for other, _ in jobs)))
+            # the job named by what sets it apart from the others
+            job = " ".join(o for o in overrides if any(o not in other for other, _ in jobs))
+            check_launch(job_config, job_dir(job_config, "hydra.sweep.dir", "hydra.sweep.subdir"), job)
+
+
+def check_launch(config: DictConfig, run_dir: Path | None, job: str = "") -> None:
+    """Exit (refuse) if the job's config is bad or its folders would refuse it; nothing if its config only
+    resolves inside the job."""
+    if task_record(config) is None:
+        return
+    try:
+        configs, _ = member_configs(config)
+        if run_dir is not None:
+            check_run_folders(configs, member_dirs(run_dir, configs))
+    except (TypeError, ValueError, RunFolderBusy) as err:
+        refuse(err, job)
 
 
 def sweep_jobs(config: DictConfig) -> list[tuple[list[str], DictConfig]]:

@@ -2,8 +2,9 @@
 
 The Hydra entry point: composes conf/, turns it into plain typed configs once, and hands them to
 trifinger_mj.training.train. Nothing below this file (and trifinger_mj/preflight.py, which checks the config
-before Hydra makes a run folder: exit status 2 on a bad value) sees Hydra or OmegaConf. A sweep's jobs stop when
-the sweep's process dies (trifinger_mj/lifetime.py). `--help` shows conf/hydra/help/train.yaml.
+and the run folders before Hydra makes a run folder, so that a refused launch changes nothing) sees Hydra or
+OmegaConf. A sweep's jobs stop when the sweep's process dies (trifinger_mj/lifetime.py). `--help` shows
+conf/hydra/help/train.yaml.
 """
 
 from __future__ import annotations
@@ -15,12 +16,12 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf import DictConfig, OmegaConf
 
-from trifinger_mj.paths import data_dir
 from trifinger_mj.config import TrainConfig
 from trifinger_mj.lifetime import job, mark_launcher, stop_with_launcher
-from trifinger_mj.preflight import checked_config, config_error, remove_new_job_dir
+from trifinger_mj.paths import data_dir
+from trifinger_mj.preflight import check_run_folders, member_configs, member_dirs, refuse, remove_new_job_dir
 from trifinger_mj.run_lock import RunFolderBusy
 from trifinger_mj.training import RunSettingsError, TrainingError, train, train_population
 
@@ -62,51 +63,33 @@ def main(cfg: DictConfig) -> None:
 
 def train_job(cfg: DictConfig, run_dir: Path) -> None:
     """Train the run (or with population=K its K members) whose folder Hydra has made at `run_dir`."""
-    record = OmegaConf.to_container(cfg, resolve=True)
     try:
         # Checked before Hydra made run_dir already (preflight.CheckBeforeRun); again here, where the job runs.
-        config = checked_config(record)
-    except (TypeError, ValueError) as err:
-        remove_new_job_dir(run_dir, record.get("out_dir"))
-        config_error(err)
-    population = record.get("population", 1)  # checked with the config
+        # Population members are the runs seed=S..S+K-1 beside this one, each in the folder a single run would use.
+        configs, records = member_configs(cfg)
+        dirs = member_dirs(run_dir, configs)
+        check_run_folders(configs, dirs)
+    except (TypeError, ValueError, RunFolderBusy) as err:
+        remove_new_job_dir(run_dir, cfg.get("out_dir"))
+        refuse(err)
+    config = configs[0]
     try:
-        if population == 1:
-            train(config, run_dir, record)
-            print_next_steps(config, [run_dir])
+        if len(configs) == 1:
+            train(config, run_dir, records[0])
+            print_next_steps(config, dirs)
             return
-        # Members are the runs seed=S..S+K-1 beside this one, each in the folder a single run would use, each
-        # config resolved with its own seed (e.g. transfer.source=.../seed=${seed}).
-        seeds = [config.seed + k for k in range(population)]
-        dirs = [run_dir.parent / f"seed={seed}" for seed in seeds]
-        records = [member_record(cfg, seed) for seed in seeds]
-        try:
-            configs = [checked_config(r) for r in records]
-        except (TypeError, ValueError) as err:
-            config_error(err)
         summaries = train_population(configs, dirs, records)
     except TrainingError as err:
         print(f"training stopped: {err}\nthe last good checkpoint is in {run_dir / 'checkpoints'}", file=sys.stderr)
         raise SystemExit(1) from None
-    except RunFolderBusy as err:
-        print(f"cannot train: {err}", file=sys.stderr)
-        raise SystemExit(1) from None
-    except RunSettingsError as err:  # nothing was changed in the folder
-        config_error(err)
+    except (RunFolderBusy, RunSettingsError) as err:  # a folder taken, or a checkpoint written, since the check
+        refuse(err)
     failed = [str(d) for d, summary in zip(dirs, summaries) if summary is None]
     if failed:
-        print(f"training stopped for {len(failed)} of {population} population members (their train.log says why; "
+        print(f"training stopped for {len(failed)} of {len(dirs)} population members (their train.log says why; "
               f"their last good checkpoints are kept): {', '.join(failed)}", file=sys.stderr)
         raise SystemExit(1)
     print_next_steps(config, dirs)
-
-
-def member_record(cfg: DictConfig, seed: int) -> dict:
-    """The composed config with `seed` set, resolved as plain containers."""
-    member = cfg.copy()
-    with open_dict(member):
-        member.seed = seed
-    return OmegaConf.to_container(member, resolve=True)
 
 
 def print_next_steps(config: TrainConfig, run_dirs: list[Path]) -> None:
