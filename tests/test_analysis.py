@@ -154,6 +154,41 @@ def test_settle_times_is_when_fractional_success_stops_changing():
     assert settle_times(trace) == [1.5, 0.5, 1.5]
 
 
+def _with_value(text: str, line: int, column: int, value: str) -> str:
+    lines = text.splitlines(keepends=True)
+    fields = lines[line - 1].split(",")
+    fields[column] = value
+    lines[line - 1] = ",".join(fields)
+    return "".join(lines)
+
+
+@pytest.mark.parametrize("damage, message", [
+    (lambda text: "garbage,header\r\n" + text.split("\n", 1)[1],
+     "line 1: the header lacks the column(s) env_step, stage, wall_time, fractional_success; expected a header naming"),
+    (lambda text: text.replace(",wall_time", "", 1), "line 1: the header lacks the column(s) wall_time"),
+    (lambda text: _with_value(text, 3, 5, "abc"), "line 3: fractional_success is 'abc', expected a number"),
+    (lambda text: _with_value(text, 4, 0, "3.5e2"), "line 4: env_step is '3.5e2', expected an integer"),
+    (lambda text: "".join(text.splitlines(keepends=True)[:5]) + "7,7\r\n" + "".join(text.splitlines(keepends=True)[5:]),
+     "line 6: 2 values where the header names 9 columns"),
+])
+def test_a_malformed_episode_log_is_one_line_naming_the_file_the_line_and_what_was_expected(sweep, capsys, damage,
+                                                                                            message):
+    path = sweep / "transfer=whole" / "seed=1" / "episodes.csv"
+    path.write_text(damage(path.read_text()))
+    assert analyze.main([str(sweep), "--baseline", "transfer=none"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"analyze: {path}, line ") and message in err[0], err
+
+
+def test_a_last_row_cut_short_by_a_crash_is_left_out_with_a_warning(sweep, capsys):
+    path = sweep / "transfer=whole" / "seed=1" / "episodes.csv"
+    path.write_bytes(path.read_bytes()[:-9])  # the crash came in the middle of the 100th episode's row
+    assert analyze.main([str(sweep), "--baseline", "transfer=none"]) == 0
+    assert f"warning: {path}, line 101: the last row is cut short" in capsys.readouterr().err
+    run = next(r for r in analyze.find_runs([sweep], "fractional_success") if r.path == path.parent)
+    assert len(run.steps) == 99
+
+
 def test_evaluate_errors(tmp_path, capsys):
     assert evaluate.main([str(tmp_path / "missing")]) == 2
     assert "does not exist" in capsys.readouterr().err

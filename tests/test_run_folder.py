@@ -16,6 +16,7 @@ import pytest
 import yaml
 
 from trifinger_mj.run_lock import RunFolderBusy, RunLock, holder
+from trifinger_mj.run_log import CsvLog
 from trifinger_mj.training import train
 
 from test_train_cli import TINY, assert_config_error, run_cli
@@ -181,6 +182,13 @@ def test_a_killed_sweep_takes_its_workers_down_with_it(tmp_path):
     for log in sorted(tmp_path.rglob("train.log")):
         assert "stopped by signal 15" in log.read_text().splitlines()[-1], log
         assert holder(log.parent) is None and (log.parent / "checkpoints" / "latest.pt").is_file()
+
+
+def test_a_log_row_cut_short_by_a_crash_is_dropped_on_resume(tmp_path):
+    path = tmp_path / "episodes.csv"
+    path.write_bytes(b"env_step,episode\r\n25,1\r\n50,2\r\n7")  # killed while writing 75,3
+    CsvLog(path, ("env_step", "episode"), keep_until=100).close()
+    assert path.read_bytes() == b"env_step,episode\r\n25,1\r\n50,2\r\n"
 
 
 def test_a_population_refuses_if_any_member_folder_is_busy(tmp_path):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
 import re
@@ -67,7 +68,7 @@ def find_runs(paths: list[Path], metric: str, target_stage_only: bool = False) -
             run_dir = csv_path.parent
             match = _SEED_DIR.match(run_dir.name)
             condition, seed = (run_dir.parent.name, int(match.group(1))) if match else (run_dir.name, 0)
-            rows = read_curve(csv_path)
+            rows = read_curve(csv_path, metric)
             if not rows:
                 continue
             steps = np.array([int(r["env_step"]) for r in rows], dtype=float)
@@ -87,9 +88,9 @@ def find_runs(paths: list[Path], metric: str, target_stage_only: bool = False) -
             evaluation = _read_json(run_dir / "eval" / "results.json").get("splits", {})
             eval_curve = []
             if (run_dir / "evaluations.csv").exists():
-                with open(run_dir / "evaluations.csv", newline="") as f:
-                    eval_curve = [(int(r["env_step"]) - start, float(r[f"{metric}_mean"]))
-                                  for r in csv.DictReader(f) if int(r["env_step"]) > start]
+                evaluations = read_rows(run_dir / "evaluations.csv", {"env_step": int, f"{metric}_mean": float})
+                eval_curve = [(int(r["env_step"]) - start, float(r[f"{metric}_mean"]))
+                              for r in evaluations if int(r["env_step"]) > start]
             runs.append(Run(run_dir, condition, seed, steps, values, stages, wall_times, summary, evaluation,
                             eval_curve))
     return runs
@@ -106,13 +107,15 @@ def curve_files(root: Path) -> list[Path]:
     return sorted(logs | binned)
 
 
-def read_curve(path: Path) -> list[dict[str, str]]:
-    """The rows of episodes.csv; a binned curve.csv (a row per bin: its last episode's env step, its number of
-    `episodes`, their means) comes back as per-episode rows again, each bin's episodes at env steps spread
-    evenly over the bin with the bin's means, so that windows of episodes (start, final, rolling means) mean
-    what they do on the full log: exactly so for windows of whole bins."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+def read_curve(path: Path, metric: str = "fractional_success") -> list[dict[str, str]]:
+    """The rows of episodes.csv (checked: read_rows); a binned curve.csv (a row per bin: its last episode's env
+    step, its number of `episodes`, their means) comes back as per-episode rows again, each bin's episodes at
+    env steps spread evenly over the bin with the bin's means, so that windows of episodes (start, final,
+    rolling means) mean what they do on the full log: exactly so for windows of whole bins."""
+    columns = {"env_step": int, "stage": int, "wall_time": float, metric: float}
+    if path.name == CURVE_FILE:
+        columns["episodes"] = int
+    rows = read_rows(path, columns)
     if path.name != CURVE_FILE:
         return rows
     episodes, previous = [], 0
@@ -124,6 +127,39 @@ def read_curve(path: Path) -> list[dict[str, str]]:
     return episodes
 
 
+def read_rows(path: Path, columns: dict[str, type]) -> list[dict[str, str]]:
+    """The rows of a CSV log whose header names `columns` and whose rows hold an int or float (as `columns`
+    says) in each; raises ValueError naming the file, the line and what was expected. A last row cut short,
+    as a crash mid-write leaves it, is left out with a warning."""
+    text = path.read_text(errors="replace")
+    try:
+        lines = list(csv.reader(io.StringIO(text)))
+    except csv.Error as err:  # e.g. a NUL byte
+        raise ValueError(f"{path} is not a CSV log ({err}); expected a header naming {', '.join(columns)}") from None
+    if not lines:
+        return []
+    header, rows = lines[0], lines[1:]
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise ValueError(f"{path}, line 1: the header lacks the column(s) {', '.join(missing)}; expected a header "
+                         f"naming {', '.join(columns)} (it reads {','.join(header)[:120]!r})")
+    if rows and (not text.endswith("\n") or len(rows[-1]) < len(header)):
+        print(f"warning: {path}, line {len(lines)}: the last row is cut short (as a crash mid-write leaves it); "
+              "left out", file=sys.stderr)
+        rows = rows[:-1]
+    for line, row in enumerate(rows, start=2):
+        if len(row) != len(header):
+            raise ValueError(f"{path}, line {line}: {len(row)} values where the header names {len(header)} columns")
+        for name, kind in columns.items():
+            value = row[header.index(name)]
+            try:
+                kind(value)
+            except ValueError:
+                expected = "an integer" if kind is int else "a number"
+                raise ValueError(f"{path}, line {line}: {name} is {value!r}, expected {expected}") from None
+    return [dict(zip(header, row)) for row in rows]
+
+
 def target_stage_of(summary: dict, stages: np.ndarray) -> int:
     if "curriculum_stages" in summary:
         return len(summary["curriculum_stages"]) - 1
@@ -131,7 +167,16 @@ def target_stage_of(summary: dict, stages: np.ndarray) -> int:
 
 
 def _read_json(path: Path) -> dict:
-    return json.loads(path.read_text()) if path.exists() else {}
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except ValueError as err:
+        raise ValueError(f"{path} is not valid JSON ({err}); rewrite it (e.g. rerun the command that wrote it) "
+                         "or move it away") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} holds a {type(data).__name__}, expected a JSON object")
+    return data
 
 
 def per_seed_metrics(run: Run, window: int, threshold: float, count_source_steps: bool) -> dict[str, float | None]:

@@ -8,6 +8,7 @@ without duplicated steps; `train.log` keeps every attempt's lines.
 from __future__ import annotations
 
 import csv
+import io
 import sys
 import time
 from pathlib import Path
@@ -31,7 +32,9 @@ class CsvLog:
         kept = []
         if path.exists() and keep_until is not None:
             with open(path, newline="") as f:
-                kept = [row for row in csv.DictReader(f) if int(row["env_step"]) <= keep_until]
+                text = f.read()
+            complete = text[: text.rfind("\n") + 1]  # a crash mid-write leaves the last row cut short
+            kept = [row for row in csv.DictReader(io.StringIO(complete)) if int(row["env_step"]) <= keep_until]
         self._file = open(path, "w", newline="")
         self._writer = csv.DictWriter(self._file, self.fields, extrasaction="ignore")
         self._writer.writeheader()
