@@ -191,7 +191,12 @@ def test_a_last_row_cut_short_by_a_crash_is_left_out_with_a_warning(sweep, capsy
 
 def test_evaluate_errors(tmp_path, capsys):
     assert evaluate.main([str(tmp_path / "missing")]) == 2
-    assert "does not exist" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err == f"evaluate: {tmp_path / 'missing'} does not exist: give a run's folder (runs/<condition>/seed=K) or " \
+                  "a checkpoint file\n"  # named as typed, not as transfer.source
+    assert evaluate.main([str(tmp_path)]) == 2
+    assert f"evaluate: {tmp_path} is a folder without checkpoints/final.pt or checkpoints/latest.pt" in \
+        capsys.readouterr().err
     run = tmp_path / "run"
     train(tiny_config(total_steps=100), run)
     assert evaluate.main([str(run), "--splits", "in,P12"]) == 2
@@ -199,7 +204,8 @@ def test_evaluate_errors(tmp_path, capsys):
     broken = tmp_path / "broken.pt"
     broken.write_bytes(b"not a checkpoint")
     assert evaluate.main([str(broken)]) == 2
-    assert "is not a readable checkpoint" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.startswith(f"evaluate: {broken} is not a readable checkpoint") and len(err.splitlines()) == 1
     assert evaluate.main([str(run), "--joint-noise", "-0.1"]) == 2
     assert "--joint-noise must be >= 0, got -0.1" in capsys.readouterr().err
     assert evaluate.main([str(run), "--episodes", "1", "--joint-noise", "0.05", "--splits", "in"]) == 0

@@ -38,7 +38,7 @@ from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import episodes_of, run_episodes, settle_times, start_sensitivity, summarize
 from trifinger_mj.config import TrainConfig, config_from_dict
 from trifinger_mj.lifetime import stop_with_launcher
-from trifinger_mj.transfer import CHECKPOINT_NAMES, resolve_source
+from trifinger_mj.transfer import CHECKPOINT_NAMES
 
 SPLIT_FIELDS = ("split", "episodes", "fractional_success_mean", "fractional_success_std",
                 "mean_fractional_success_mean", "mean_fractional_success_std", "success_mean", "success_std",
@@ -85,10 +85,28 @@ def split_distributions(config: TrainConfig, splits: list[str]) -> dict[str, iv.
     return dists
 
 
+def checkpoint_of(source: str | Path) -> Path:
+    """The checkpoint a run directory (its final, else its latest one) or a checkpoint file names; raises
+    ValueError naming `source` as given and what was looked for."""
+    path = Path(source).expanduser()
+    if path.is_dir():
+        found = [path / "checkpoints" / n for n in CHECKPOINT_NAMES if (path / "checkpoints" / n).is_file()]
+        if not found:
+            raise ValueError(f"{source} is a folder without checkpoints/{' or checkpoints/'.join(CHECKPOINT_NAMES)}: "
+                             "give a run's folder (runs/<condition>/seed=K) or a checkpoint file")
+        return found[0]
+    if not path.is_file():
+        raise ValueError(f"{source} does not exist: give a run's folder (runs/<condition>/seed=K) or a checkpoint file")
+    return path
+
+
 def load_policy(source: str | Path, device: str = "cpu") -> tuple[SAC, TrainConfig, Path]:
     """The agent of a run directory or checkpoint, with the run's config (stored in the checkpoint)."""
-    path = resolve_source(source)
-    extra = read_extra(path)
+    path = checkpoint_of(source)
+    try:
+        extra = read_extra(path)
+    except ValueError as err:  # torch's unpickling errors run to a page
+        raise ValueError(str(err).splitlines()[0].split(". ")[0]) from None
     record = extra.get("config") if isinstance(extra, dict) else None
     if not record:
         raise ValueError(f"{path} holds no run config (it was not written by trifinger_mj.train)")
