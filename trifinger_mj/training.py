@@ -139,7 +139,8 @@ class Run:
         self.eval_env = config.task.make_env(self.target_stage)
         self.agent = SAC.for_spaces(self.env.observation_space, self.env.action_space, cfg)
         self.buffer = ReplayBuffer(min(cfg.buffer_size, config.total_steps), self.agent.obs_dim, self.agent.act_dim,
-                                   self.agent.device, cfg.timeout_as_terminal, seed=config.seed)
+                                   self.agent.device, cfg.timeout_as_terminal, seed=config.seed, n_step=cfg.n_step,
+                                   gamma=cfg.gamma)
         self.progress = Progress(warmup_until=cfg.learning_starts)
         self.env.reset(seed=config.seed)
         # The warm-up actions' stream, apart from the env's (the same seed would give the same numbers).
@@ -207,6 +208,10 @@ class Run:
                              f"{source['agent']['timeout_as_terminal']}, this run with {config.agent.timeout_as_terminal}; "
                              "its stored transitions would bootstrap differently: set transfer.replay=false")
         same_reward = all(source["task"]["env"].get(k) == config.task.env.get(k) for k in ("task", "reward"))
+        source_n_step = source["agent"].get("n_step", 1)
+        if not same_reward and source_n_step > 1:
+            raise ValueError(f"transfer.replay: the source {checkpoint} stored {source_n_step}-step returns of another "
+                             "reward, which cannot be recomputed from its observations: set transfer.replay=false")
         env = self.env
 
         def relabel(obs: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
