@@ -215,6 +215,9 @@ def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
     assert "| 3 | 2 | Whole-model transfer gives a jump start on task 2." in report
     assert "not run yet" in report  # e.g. policy-only transfer, which the tiny study does not run
     assert list((root / "docs" / "images").glob("study_tiny_goal_*.png"))
+    # the sources' lengths and evaluations, and the zero-shot level of each transferred seed
+    assert "| fixed | 0 | 200 | at its budget | " in report and "| fixed | 1 | 200 | at its budget | " in report
+    assert "| 2 | whole | 2 | " in report
     # the order: pre-training sweep, then the target sweeps, then evaluations
     starts = [line for line in out.splitlines() if " start " in line and "analyze" not in line]
     assert "pretrain/fixed" in starts[0] and all("evaluate" in s for s in starts[-6:])
@@ -441,6 +444,9 @@ def test_a_run_finished_at_a_smaller_budget_is_not_done(tmp_path):
     (tmp_path / "summary.json").write_text(json.dumps({"env_steps": 100_000}))
     assert not study.run_done(run)  # the study extends it to its budget
     (tmp_path / "summary.json").write_text(json.dumps({"env_steps": 150_000}))
+    assert study.run_done(run)
+    # A run its stop_at rule ended before the budget is done: a source trained until it succeeds.
+    (tmp_path / "summary.json").write_text(json.dumps({"env_steps": 90_000, "stopped": {"env_step": 90_000}}))
     assert study.run_done(run)
 
 

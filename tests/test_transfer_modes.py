@@ -307,6 +307,14 @@ def test_grasp_evaluation_reports_its_measures():
     assert "grasp_success_mean" not in push
 
 
+def test_a_grasp_run_logs_its_measures_in_evaluations_csv(tmp_path):
+    config = tiny_config(task=tiny_task("grasp", task="grasp", reward=None), eval=EvalConfig(every=100, episodes=1),
+                         total_steps=200, save_replay=False)
+    train(config, tmp_path)
+    rows = read_csv(tmp_path / "evaluations.csv")
+    assert len(rows) == 2 and float(rows[0]["tips_on_block_mean"]) >= 0 and "grasp_success_std" in rows[0]
+
+
 def test_stop_metric_is_checked_against_the_task():
     with pytest.raises(ValueError, match="stop_metric='grasp_success_mean' is measured on the grasp task only"):
         tiny_config(eval=EvalConfig(every=100), stop_at=0.5, stop_metric="grasp_success_mean")

@@ -50,11 +50,13 @@ class CsvLog:
 
 
 class RunLog:
-    def __init__(self, run_dir: Path, total_steps: int, resume_step: int = 0, quiet: bool = False) -> None:
+    def __init__(self, run_dir: Path, total_steps: int, resume_step: int = 0, quiet: bool = False,
+                 extra_eval_fields: Iterable[str] = ()) -> None:
+        """`extra_eval_fields`: more columns of evaluations.csv, e.g. the grasp task's measures."""
         # Purge only what came after the checkpoint: the points at its own step were logged before it.
         self.tensorboard = SummaryWriter(str(run_dir / "tb"), purge_step=resume_step + 1 if resume_step else None)
         self.episodes = CsvLog(run_dir / "episodes.csv", EPISODE_FIELDS, keep_until=resume_step)
-        self.evaluations = CsvLog(run_dir / "evaluations.csv", EVAL_FIELDS, keep_until=resume_step)
+        self.evaluations = CsvLog(run_dir / "evaluations.csv", (*EVAL_FIELDS, *extra_eval_fields), keep_until=resume_step)
         self._text_log = open(run_dir / "train.log", "a")  # every attempt's lines, a failed one's too
         self.total_steps = total_steps
         self.quiet = quiet

@@ -656,8 +656,16 @@ def trained_steps(run: RunSpec) -> int:
 
 
 def run_done(run: RunSpec) -> bool:
-    """Finished at the study's budget: a run finished at a smaller one is extended when the study reruns."""
-    return trained_steps(run) >= max(run.total_steps, 1)
+    """Finished at the study's budget, or before it by its stop rule (stop_at); a run finished at a smaller
+    budget is extended when the study reruns."""
+    return trained_steps(run) >= max(run.total_steps, 1) or stopped_early(run)
+
+
+def stopped_early(run: RunSpec) -> bool:
+    """Ended by its stop_at rule before its budget (summary.json's ``stopped``)."""
+    if trained_steps(run) == 0:
+        return False
+    return bool(json.loads((run.run_dir / "summary.json").read_text()).get("stopped"))
 
 
 def last_step(run: RunSpec) -> int:

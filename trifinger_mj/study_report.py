@@ -520,6 +520,36 @@ def setup_lines(study, results_dir: Path, tasks: dict[str, TaskData],
     return lines
 
 
+def sources_lines(study, tasks: dict[str, TaskData], pretrain) -> list[str]:
+    """Each pre-training run's length, why it stopped and its held-out evaluation; then each transferred
+    condition's zero-shot level on its target task (the loaded agent before any update)."""
+    lines = ["| source | seed | env steps | stopped | in-distribution evaluation: fractional success, success rate |",
+             "|---|---|---|---|---|"]
+    for name in study.pretrain:
+        for run in sorted(pretrain.get(name, []), key=lambda r: r.seed):
+            stopped = run.summary.get("stopped")
+            why = (f"at {stopped['env_step']:,}: {stopped['reason']} (confirmed on "
+                   f"{int(stopped['confirm']['episodes'])} episodes)" if stopped else "at its budget")
+            split = run.evaluation.get("in", {})
+            result = (f"{split['fractional_success_mean']:.3f}, {split['success_mean']:.2f}"
+                      + (f"; grasp success {split['grasp_success_mean']:.2f}" if "grasp_success_mean" in split else "")
+                      + f" ({int(split['episodes'])} episodes)") if split else "not evaluated"
+            lines.append(f"| {name} | {run.seed} | {int(run.summary.get('env_steps', 0)):,} | {why} | {result} |")
+    rows = []
+    for task, data in tasks.items():
+        for condition, runs in data.runs.items():
+            levels = [r.summary["transfer"]["zero_shot"]["fractional_success_mean"] for r in runs
+                      if "zero_shot" in r.summary.get("transfer", {})]
+            if levels:
+                rows.append(f"| {TASK_NUMBERS[task]} | {condition} | {len(levels)} | {sum(levels) / len(levels):.3f} "
+                            f"({', '.join(f'{v:.2f}' for v in levels)}) |")
+    if rows:
+        lines += ["", "Zero-shot: each transferred agent on its target task before any update (100 episodes, the "
+                  "deterministic policy), mean over seeds (each seed's):", "",
+                  "| task | condition | seeds | zero-shot fractional success |", "|---|---|---|---|", *rows]
+    return lines
+
+
 def _rel(path: Path) -> str:
     try:
         return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
@@ -551,6 +581,7 @@ def render(study, results_dir: Path, tasks: dict[str, TaskData], pretrain, resul
               "else inconclusive):", ""]
     lines += [f"- **{kind.replace('_', ' ')}**: {text}." for kind, text in RULES.items()]
     lines += ["", "## Set-up", ""] + setup_lines(study, results_dir, tasks, pretrain)
+    lines += ["", "## Sources", ""] + sources_lines(study, tasks, pretrain)
     for task, data in tasks.items():
         lines += ["", f"## {TASK_TITLES[task][0].upper() + TASK_TITLES[task][1:]}", ""]
         lines += condition_table(study, data)

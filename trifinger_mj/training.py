@@ -41,7 +41,7 @@ from trifinger_mj.agent.replay import Batch, MixedReplay
 from trifinger_mj.config import TrainConfig, changed_settings, config_to_dict
 from trifinger_mj.curriculum import Curriculum
 from trifinger_mj.env import PhysicsError
-from trifinger_mj.evaluation import run_episodes, summarize
+from trifinger_mj.evaluation import GRASP_MEASURES, run_episodes, summarize
 from trifinger_mj.run_lock import RunLock
 from trifinger_mj.run_log import RunLog
 from trifinger_mj.task import reward_from_observations
@@ -170,7 +170,10 @@ class Run:
         self.policy_warmup = (self.transfer_info["mode"] != "none" and config.transfer.warmup_with_policy) \
             or resumed_from > 0
 
-        self.log = RunLog(self.run_dir, config.total_steps, resume_step=resumed_from, quiet=config.quiet)
+        grasp_columns = [f"{m}_{stat}" for m in GRASP_MEASURES for stat in ("mean", "std")] \
+            if config.task.env.get("task") == "grasp" else []
+        self.log = RunLog(self.run_dir, config.total_steps, resume_step=resumed_from, quiet=config.quiet,
+                          extra_eval_fields=grasp_columns)
         (self.run_dir / "config.yaml").write_text(yaml.safe_dump(self.record or config_to_dict(config), sort_keys=False))
         if resumed_from:
             self.log.message(f"resuming {self.run_dir} at env step {resumed_from:,} (stage {self.curriculum.stage_name})")

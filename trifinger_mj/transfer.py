@@ -108,6 +108,8 @@ def apply_transfer(agent: SAC, config: TransferConfig) -> dict:
     if config.mode == "none":
         return {"mode": "none"}
     path = resolve_source(config.source)
+    if config.replay and not source_replay_path(path).is_file():  # before any folder exists (preflight)
+        raise ValueError(missing_replay(path))
     parts = transfer_parts(config, agent.config.learn_alpha)
     try:
         loaded = load(path, agent, parts)
@@ -123,14 +125,18 @@ def source_replay_path(checkpoint: Path) -> Path:
     return checkpoint.parent / "replay.pt"
 
 
+def missing_replay(checkpoint: Path) -> str:
+    return (f"transfer.replay=true needs the source run's replay buffer, {source_replay_path(checkpoint)}, which does "
+            "not exist; train the source with save_replay=true, or set transfer.replay=false")
+
+
 def load_source_replay(checkpoint: str | Path, device: torch.device | str, timeout_as_terminal: bool,
                        relabel: "RewardRelabel | None", seed: int) -> ReplayBuffer:
     """The source run's replay buffer as a fixed buffer of its own, rewards recomputed by ``relabel`` (this
     run's reward as a function of (obs, next_obs)) where the source was paid otherwise."""
     path = source_replay_path(Path(checkpoint))
     if not path.is_file():
-        raise ValueError(f"transfer.replay=true needs the source run's replay buffer, {path}, which does not exist; "
-                         "train the source with save_replay=true, or set transfer.replay=false")
+        raise ValueError(missing_replay(Path(checkpoint)))
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises several types for a truncated or foreign file

@@ -28,9 +28,9 @@ overrides:
   - eval.episodes=10
   - save_replay=true       # a preempted job resumes exactly, its replay buffer included
 pretrain:
-  fixed:
-    overrides: [+experiment=paper/pretrain_fixed]
-    total_steps: 1000000
+  fixed:                   # until it succeeds: 0.9 on an evaluation and on 100 held-out confirmation episodes
+    overrides: [+experiment=paper/pretrain_fixed, stop_at=0.9]
+    total_steps: 1000000     # the cap
   grasp:
     overrides: [+experiment=paper/pretrain_grasp]
     total_steps: 100000

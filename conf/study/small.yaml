@@ -9,7 +9,7 @@
 #   into a steered push (0.98 against 0.82 after 60 min) and, on the random-goal task, from-scratch runs
 #   evaluated at 0.34 / 0.48 after 100 k / 200 k steps where CausalWorld's interface gave 0.13 at 100 k.
 #   They apply to every run, pre-training included: a transferred agent must act on the interface it
-#   learned on, so the fixed-push pre-training here is the quickstart (+experiment=quickstart at 200 k).
+#   learned on, so the fixed-push pre-training here is the quickstart, trained until it succeeds (stop_at).
 # - evaluations during training every 10 k steps on 10 episodes of the target task: a target-task curve
 #   for curricula too (their training curve shows the easier stage first).
 #
@@ -17,7 +17,7 @@
 # population of 3 seeds in one one-thread process trains about 100 env steps/s per member (300/s per
 # process, evaluations during training included: size/whole took 25 min for its 3 x 150 k), with 2 such
 # processes side by side:
-#   pre-training  fixed push  3 seeds x 200 k =   600 k   (the quickstart's curves cross 0.9 at 175-330 k)
+#   pre-training  fixed push  3 seeds to stop_at=0.9, capped at 600 k (seed 0 stopped at 240 k; budgeted at the cap)
 #                 grasp       3 seeds x  20 k =    60 k   (a tenth of the fixed push, as in the paper)
 #   target tasks  size 7 + goal 9 + mass 7 = 23 conditions x 3 seeds = 69 runs x 150 k = 10,350 k
 #   training      11,010 k / (2 x 300/s)                                   = about 5 h 05 min
@@ -51,9 +51,9 @@ overrides:
   - torch_threads=1
   - save_replay=true       # a run stopped mid-way (a sitting ends) resumes exactly, its replay buffer included
 pretrain:
-  fixed:                   # within-task source: the paper's preliminary task
-    overrides: [+experiment=small/pretrain_fixed]
-    total_steps: 200000
+  fixed:                   # within-task source: the paper's preliminary task, trained until it succeeds
+    overrides: [+experiment=small/pretrain_fixed, stop_at=0.9]
+    total_steps: 600000    # the cap: stop_at=0.9 ended seed 0 at 240 k (0.946 on 100 held-out episodes)
   grasp:                   # across-task source: grasping from the push's start (Eqn 3)
     overrides: [+experiment=small/pretrain_grasp]
     total_steps: 20000
@@ -68,6 +68,8 @@ tasks:
 conditions:
   scratch:                 # the baseline (Figs 5-13)
     overrides: [+experiment=small/baseline]
+  # transfer=whole / policy bring the source's replay buffer and warm the critic up first (conf/transfer/,
+  # docs/transfer.md); transfer=whole_paper / policy_paper are the paper's pipeline.
   whole:                   # whole-model fine-tuning (Figs 5-7)
     overrides: [+experiment=small/finetune, transfer=whole]
     source: fixed

@@ -10,7 +10,8 @@ Every (task, variant) is one training command (a population of --seeds members, 
 at a time; rerunning resumes or skips what is done. Each run first evaluates the loaded agent on 100 episodes
 of the target task before any update (its zero-shot level, transfer.zero_shot_episodes). The measure is the
 issue's: the training episodes' final fractional success in 2.5 k-step bins, averaged over seeds, and the
-lowest bin after the first one against 0.8 x the zero-shot level. The table, the curves (curves.csv) and a
+lowest bin after the first one (which holds the first 2 k steps) against 0.8 x the zero-shot level; and the
+deterministic evaluations every 2.5 k steps (30 episodes), the lowest of them against the same level. The table, the curves (curves.csv) and a
 figure come out; docs/transfer.md has the results and this command.
 """
 
@@ -55,6 +56,8 @@ VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets 
                       ["transfer=whole", "transfer.replay=true", "transfer.critic_warmup=5000"]),
     "replay_lr": ("whole-model, the source's buffer 50/50, the learning rate where the source ended (5.5e-4)",
                   ["transfer=whole", "transfer.replay=true", "lr=0.00055"]),
+    "replay_warmup_lr": ("whole-model, the source's buffer 50/50, 5 k steps of critic warm-up, lr 5.5e-4",
+                         ["transfer=whole", "transfer.replay=true", "transfer.critic_warmup=5000", "lr=0.00055"]),
     "policy_paper": ("policy-only, the paper's: fresh critic and temperature", ["transfer=policy"]),
     "policy_warmup": ("policy-only, 5 k steps of critic warm-up (actor frozen)",
                       ["transfer=policy", "transfer.critic_warmup=5000"]),
@@ -120,7 +123,7 @@ def measure(out: Path, task: str, variant: str, steps: int) -> dict | None:
     mean_evals = np.mean(np.array(evals), axis=0)
     level = float(np.mean(zero_shot))
     lowest = float(np.nanmin(mean_curve[1:]))
-    lowest_eval = float(np.min(mean_evals[1:]))
+    lowest_eval = float(np.min(mean_evals))  # every evaluation is after the first 2 k steps
     return {"task": task, "variant": variant, "seeds": len(curves), "zero_shot": level,
             "first_bin": float(mean_curve[0]), "lowest_bin": lowest,
             "lowest_ratio": lowest / level if level > 0 else float("nan"),
@@ -151,7 +154,7 @@ def write_results(results: list[dict], folder: Path) -> None:
 
 def table(results: list[dict]) -> str:
     lines = ["| task | variant | seeds | zero-shot | training: first bin, lowest after it (x zero-shot), last "
-             "| evaluation: lowest after 2.5 k (x zero-shot), last | keeps (training / evaluation) |",
+             "| evaluation: lowest (x zero-shot), last | keeps (training / evaluation) |",
              "|---|---|---|---|---|---|---|"]
     for r in results:
         lines.append(f"| {r['task']} | {r['variant']} | {r['seeds']} | {r['zero_shot']:.2f} | {r['first_bin']:.2f}, "
@@ -161,14 +164,19 @@ def table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+# The figure draws these (where run): the paper's pipelines and the settings that came out of the table.
+FIGURE_VARIANTS = ("paper", "replay", "warmup", "replay_warmup", "replay_warmup_lr", "policy_paper", "policy_pretrain")
+
+
 def figure(results: list[dict], path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    results = [r for r in results if r["variant"] in FIGURE_VARIANTS] or results
     tasks = list(dict.fromkeys(r["task"] for r in results))
     fig, axes = plt.subplots(2, len(tasks), figsize=(4.2 * len(tasks), 6.6), squeeze=False, sharey=True)
-    colours = {name: f"C{i}" for i, name in enumerate(VARIANTS)}
+    colours = {name: f"C{i % 10}" for i, name in enumerate(dict.fromkeys([*FIGURE_VARIANTS, *VARIANTS]))}
     for column, task in enumerate(tasks):
         for r in (r for r in results if r["task"] == task):
             x = (np.arange(len(r["curve"]) + 1)) * BIN_STEPS / 1000
@@ -182,10 +190,11 @@ def figure(results: list[dict], path: Path) -> None:
             axes[row][column].grid(alpha=0.3)
         axes[0][column].set_title(f"{task}: fine-tuned from the fixed push")
         axes[1][column].set_xlabel("env steps (k)")
-    axes[0][0].set_ylabel("training episodes (2.5 k bins)")
-    axes[1][0].set_ylabel("deterministic evaluation (30 episodes)")
-    fig.text(0.005, 0.5, "fractional success, mean of seeds; dotted: 0.8 x zero-shot", rotation=90, va="center", fontsize=8)
-    axes[0][-1].legend(fontsize=7)
+    axes[0][0].set_ylabel("training episodes\n(2.5 k bins)")
+    axes[1][0].set_ylabel("deterministic evaluation\n(30 episodes)")
+    fig.suptitle("fractional success, mean of seeds; step 0: the zero-shot level; dotted: 0.8 x zero-shot", fontsize=9)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    axes[0][0].legend(handles, labels, fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -1,0 +1,52 @@
+"""The fine-tuning experiment's measures on synthetic run folders (the learning itself is measured by
+`python -m trifinger_mj.bench finetune`, not asserted here)."""
+
+import csv
+import json
+
+import pytest
+
+from trifinger_mj.bench import finetune
+
+
+def _run(folder, zero_shot, episodes, evaluations):
+    folder.mkdir(parents=True)
+    (folder / "summary.json").write_text(json.dumps({
+        "transfer": {"zero_shot": {"fractional_success_mean": zero_shot}},
+        "final_eval": {"fractional_success_mean": evaluations[-1]}}))
+    with (folder / "episodes.csv").open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["env_step", "fractional_success"])
+        writer.writerows(episodes)
+    with (folder / "evaluations.csv").open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["env_step", "fractional_success_mean"])
+        writer.writerow([0, zero_shot])  # the zero-shot row comes first
+        writer.writerows((2500 * (k + 1), v) for k, v in enumerate(evaluations))
+
+
+def test_bins_and_the_keep_criterion(tmp_path):
+    base = finetune.run_folder(tmp_path, "fixed", "paper") / "cond"
+    # seed 0: episodes ending in bins (0, 2.5k] and (2.5k, 5k]; seed 1 lower in the second bin
+    _run(base / "seed=0", 0.9, [(1000, 0.8), (2500, 1.0), (4000, 0.8)], [0.9, 0.8])
+    _run(base / "seed=1", 0.7, [(2000, 0.6), (5000, 0.4)], [0.5, 0.7])
+    assert finetune.binned(base / "seed=0" / "episodes.csv", 5000) == [pytest.approx(0.9), pytest.approx(0.8)]
+    result = finetune.measure(tmp_path, "fixed", "paper", 5000)
+    assert result["seeds"] == 2 and result["zero_shot"] == pytest.approx(0.8)
+    assert result["first_bin"] == pytest.approx(0.75) and result["lowest_bin"] == pytest.approx(0.6)
+    assert result["keeps"] is False  # 0.6 < 0.8 x 0.8
+    assert result["lowest_eval"] == pytest.approx(0.7) and result["keeps_eval"] is True  # 0.7 >= 0.64
+    assert finetune.measure(tmp_path, "fixed", "replay", 5000) is None  # nothing run
+
+
+def test_the_command_trains_a_population_from_the_source_with_the_studys_schedule(tmp_path):
+    cmd = finetune.command(tmp_path / "src", tmp_path / "out", "mass", "replay_lr", 3, 15000)
+    assert "task=mass" in cmd and "transfer.replay=true" in cmd and "population=3" in cmd
+    assert "agent.lr=0.00055" in cmd and "agent.lr_final=0.0005005" in cmd  # lr x (1 - 0.9 x 15 k / 150 k)
+    assert not any(c.startswith("lr=") for c in cmd)
+
+
+def test_bad_arguments_are_refused(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        finetune.main(["--source", str(tmp_path), "--variants", "paper,magic"])
+    assert "unknown variant(s) ['magic']" in capsys.readouterr().err
