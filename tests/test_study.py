@@ -81,8 +81,8 @@ def test_small_study_plan_order_dependencies_and_budgets(small_plan):
         assert quickstart <= set(run.overrides.values())
         assert run.total_steps == 150_000 and run.splits == ["in", "ood"]
     assert all(r.splits == ["in"] for r in pre.values())
-    assert {r.total_steps for r in pre.values() if r.condition == "grasp"} == {20_000}
-    assert {r.total_steps for r in pre.values() if r.condition == "fixed"} == {200_000}
+    assert {r.total_steps for r in pre.values() if r.condition == "grasp"} == {100_000}
+    assert {r.total_steps for r in pre.values() if r.condition == "fixed"} == {600_000}  # a cap: stop_at=0.9
     switches = {r.condition: r.switches for r in target if r.group == "size"}
     assert switches["two_stage_early"] == [40_500] and switches["two_stage_middle"] == [60_000]
     assert switches["two_stage_late"] == [90_000] and switches["three_stage"] == [19_500, 60_000]

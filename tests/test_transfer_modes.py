@@ -187,15 +187,20 @@ def test_a_run_samples_the_source_buffer_relabelled_and_resumes_it(source, tmp_p
     assert read_csv(tmp_path / "whole" / "evaluations.csv")[0]["env_step"] == "0"
 
 
+def _record_frozen(monkeypatch, learner) -> list[bool]:
+    """Whether the actor was frozen at each update of `learner` (SAC or Population), in order."""
+    frozen_at, original = [], learner.update
+
+    def update(self, batch):
+        frozen_at.append(self.actor_frozen)
+        original(self, batch)
+
+    monkeypatch.setattr(learner, "update", update)
+    return frozen_at
+
+
 def test_the_critic_warms_up_with_the_actor_frozen_in_a_run(source, tmp_path, monkeypatch):
-    frozen_at = []
-    original = SAC.update
-
-    def update(agent, batch):
-        frozen_at.append(agent.actor_frozen)
-        original(agent, batch)
-
-    monkeypatch.setattr(SAC, "update", update)
+    frozen_at = _record_frozen(monkeypatch, SAC)
     config = tiny_config(task=tiny_task("goal"), transfer=TransferConfig("policy", str(source), critic_warmup=100,
                                                                          zero_shot_episodes=0))
     train(config, tmp_path / "run")
@@ -211,14 +216,7 @@ def test_the_critic_warms_up_with_the_actor_frozen_in_a_run(source, tmp_path, mo
 
 def test_a_population_pretrains_its_critics_once(source, tmp_path, monkeypatch):
     from trifinger_mj.training import train_population
-    frozen_at = []
-    original = Population.update
-
-    def update(population, batch):
-        frozen_at.append(population.actor_frozen)
-        original(population, batch)
-
-    monkeypatch.setattr(Population, "update", update)
+    frozen_at = _record_frozen(monkeypatch, Population)
     configs = [tiny_config(seed=k, total_steps=100, task=tiny_task("goal"),
                            transfer=TransferConfig("policy", str(source), critic_pretrain=30, critic_warmup=20,
                                                    zero_shot_episodes=0)) for k in (0, 1)]

@@ -331,6 +331,10 @@ def main(argv: list[str] | None = None) -> int:
         r = results[split]
         print(f"  {split:>4}: fractional success {r['fractional_success_mean']:.3f} +- {r['fractional_success_std']:.3f}"
               f" (episode mean {r['mean_fractional_success_mean']:.3f}), success rate {r['success_mean']:.2f}")
+        if "grasp_success_mean" in r:  # the grasp task's own measures (trifinger_mj.task.GraspTask.measures)
+            print(f"        grasp success {r['grasp_success_mean']:.2f}, fingertips on the block at the end "
+                  f"{r['tips_on_block_mean']:.2f} of 3, all three on it {r['enclosed_share_mean']:.0%} of the steps, "
+                  f"block moved {r['block_displacement_mean'] * 100:.1f} cm, lifted {r['lift_seconds_mean']:.2f} s")
         if trace is not None:
             print(trace_summary(trace, env))
             trace_rows += [{"split": split, **row} for row in trace]

@@ -53,7 +53,7 @@ def stop_with_launcher() -> None:
     if _watching or host != socket.gethostname() or not pid.isdigit() or int(pid) == os.getpid():
         return
     launcher = int(pid)
-    if os.getppid() != launcher and _alive(launcher):
+    if os.getppid() != launcher and alive(launcher):
         return
     _watching = True
     threading.Thread(target=_watch, args=(launcher,), name="stop-with-launcher", daemon=True).start()
@@ -77,7 +77,10 @@ def _watch(launcher: int) -> None:
     os._exit(EXIT_CODE)  # a pool worker would otherwise wait for its dead parent's next job
 
 
-def _alive(pid: int) -> bool:
+def alive(pid: object) -> bool:
+    """Whether a process with this pid exists (one of another user's counts); False for a non-pid."""
+    if not isinstance(pid, int) or pid <= 0:
+        return False
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

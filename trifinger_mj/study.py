@@ -37,7 +37,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 import yaml
 
-from trifinger_mj.lifetime import child_env
+from trifinger_mj.lifetime import alive, child_env
 from trifinger_mj.paths import data_dir
 from trifinger_mj.run_lock import holder
 
@@ -740,19 +740,7 @@ def read_state(runs_dir: Path) -> dict:
         state = json.loads(path.read_text())
     except (OSError, ValueError):
         return {}
-    return state if _alive(state.get("pid")) else {}
-
-
-def _alive(pid: Any) -> bool:
-    if not isinstance(pid, int) or pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+    return state if alive(state.get("pid")) else {}
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -1460,7 +1448,7 @@ def _acquire(lock: Path) -> None:
             pid = int(lock.read_text().strip() or 0)
         except (OSError, ValueError):
             pid = 0
-        if _alive(pid) and pid != os.getpid():
+        if alive(pid) and pid != os.getpid():
             raise StudyError(f"another study process (pid {pid}) is working on {lock.parent}; wait for it, or "
                              "use --status") from None
         lock.unlink(missing_ok=True)

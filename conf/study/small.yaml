@@ -18,7 +18,7 @@
 # process, evaluations during training included: size/whole took 25 min for its 3 x 150 k), with 2 such
 # processes side by side:
 #   pre-training  fixed push  3 seeds to stop_at=0.9, capped at 600 k (seed 0 stopped at 240 k; budgeted at the cap)
-#                 grasp       3 seeds x  20 k =    60 k   (a tenth of the fixed push, as in the paper)
+#                 grasp       3 seeds x 100 k =   300 k   (the paper's tenth of the push grasps nothing here)
 #   target tasks  size 7 + goal 9 + mass 7 = 23 conditions x 3 seeds = 69 runs x 150 k = 10,350 k
 #   training      11,010 k / (2 x 300/s)                                   = about 5 h 05 min
 #   final evaluation 69 x 2 splits + 6 x 1 split, 100 episodes, about 20 s per run = 13 min
@@ -56,7 +56,10 @@ pretrain:
     total_steps: 600000    # the cap: stop_at=0.9 ended seed 0 at 240 k (0.946 on 100 held-out episodes)
   grasp:                   # across-task source: grasping from the push's start (Eqn 3)
     overrides: [+experiment=small/pretrain_grasp]
-    total_steps: 20000
+    # Not the paper's tenth of the push: at 20 k (2026-12-18, 3 seeds) the agents touched the block with
+    # 0.1-1.2 fingertips at the end; at 100 k with 1.0-2.5, one seed holding all three on it for 72 % of the
+    # steps; none kept the block still (moved 12-15 cm): grasp success 0.00 (docs/transfer.md#sources).
+    total_steps: 100000
 tasks:
   size:                    # task 1, context-aware; the paper's text's range [0.035, 0.095]
     overrides: [task.stages.advanced=size_advanced_text]

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from trifinger_mj.bench import choices
+
 BIN_STEPS = 2500
 KEEP_RATIO = 0.8  # the lowest bin after the first must stay above this fraction of the zero-shot level
 
@@ -233,11 +235,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--figure", type=Path, default=Path("docs/images/finetune_sanity.png"))
     parser.add_argument("--report-only", action="store_true", help="measure what has finished, train nothing")
     args = parser.parse_args(argv)
-    tasks, variants = args.tasks.split(","), args.variants.split(",")
-    for name, chosen, known in (("task", tasks, TASKS), ("variant", variants, VARIANTS)):
-        unknown = [c for c in chosen if c not in known]
-        if unknown:
-            parser.error(f"unknown {name}(s) {unknown}; allowed: {list(known)}")
+    tasks, variants = choices(parser, "task", args.tasks, TASKS), choices(parser, "variant", args.variants, VARIANTS)
     if not args.source.exists():
         parser.error(f"--source {str(args.source)!r} does not exist")
     if args.steps % BIN_STEPS or args.steps < 2 * BIN_STEPS:

@@ -40,6 +40,8 @@ import numpy as np
 import torch
 import yaml
 
+from trifinger_mj.bench import choices
+
 EVAL_EVERY, EVAL_EPISODES = 10_000, 20  # during training, on the evaluation seeds of the run's config
 HELD_OUT_SEED = 20_000  # the final evaluation's first seed: episodes no evaluation during training saw
 SHARED = ["torch_threads=1", "quiet=true", "save_replay=false", f"eval.every={EVAL_EVERY}",
@@ -338,11 +340,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--results", type=Path, default=Path("results/learning"))
     parser.add_argument("--report-only", action="store_true", help="measure what has finished, train nothing")
     args = parser.parse_args(argv)
-    variants, tasks = args.variants.split(","), args.tasks.split(",")
-    for name, chosen, known in (("variant", variants, VARIANTS), ("task", tasks, TASKS)):
-        unknown = [c for c in chosen if c not in known]
-        if unknown:
-            parser.error(f"unknown {name}(s) {unknown}; allowed: {list(known)}")
+    variants, tasks = choices(parser, "variant", args.variants, VARIANTS), choices(parser, "task", args.tasks, TASKS)
     for name in ("seeds", "jobs", "rate_steps", "final_episodes"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be a positive integer")
