@@ -50,3 +50,10 @@ def test_bad_arguments_are_refused(tmp_path, capsys):
     with pytest.raises(SystemExit):
         finetune.main(["--source", str(tmp_path), "--variants", "paper,magic"])
     assert "unknown variant(s) ['magic']" in capsys.readouterr().err
+
+
+def test_two_definitions_of_a_variant_are_not_mixed(tmp_path):
+    for condition in ("old", "new"):
+        _run(finetune.run_folder(tmp_path, "fixed", "paper") / condition / "seed=0", 0.9, [(2500, 0.9)], [0.9])
+    with pytest.raises(SystemExit, match="holds 2 condition folders"):
+        finetune.measure(tmp_path, "fixed", "paper", 2500)

@@ -47,33 +47,37 @@ TASKS = {
     "mass": ["+experiment=small/baseline", "task=mass"],
 }
 VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets the starting learning rate
-    "paper": ("whole-model, the paper's SB3 pipeline: fresh Adam, empty buffer", ["transfer=whole"]),
-    "optimizer": ("whole-model with the source's Adam state", ["transfer=whole", "transfer.optimizer=true"]),
+    # Each builds on the paper's pipeline (transfer=whole_paper / policy_paper: every extra off), so that a
+    # variant means the same whatever transfer=whole and transfer=policy default to.
+    "paper": ("whole-model, the paper's SB3 pipeline: fresh Adam, empty buffer", ["transfer=whole_paper"]),
+    "optimizer": ("whole-model with the source's Adam state", ["transfer=whole_paper", "transfer.optimizer=true"]),
     "replay": ("whole-model, the source's buffer sampled 50/50 beside the new data",
-               ["transfer=whole", "transfer.replay=true"]),
+               ["transfer=whole_paper", "transfer.replay=true"]),
     "replay_uniform": ("whole-model, the source's buffer in the same pool as the new data",
-                       ["transfer=whole", "transfer.replay=true", "transfer.replay_fraction=null"]),
-    "warmup": ("whole-model, 5 k steps of critic warm-up (actor frozen)", ["transfer=whole", "transfer.critic_warmup=5000"]),
-    "replay_warmup": ("whole-model, the source's buffer 50/50 and 5 k steps of critic warm-up",
-                      ["transfer=whole", "transfer.replay=true", "transfer.critic_warmup=5000"]),
+                       ["transfer=whole_paper", "transfer.replay=true", "transfer.replay_fraction=null"]),
+    "warmup": ("whole-model, 5 k steps of critic warm-up (actor frozen)",
+               ["transfer=whole_paper", "transfer.critic_warmup=5000"]),
+    "replay_warmup": ("whole-model, the source's buffer 50/50 and 5 k steps of critic warm-up: transfer=whole",
+                      ["transfer=whole_paper", "transfer.replay=true", "transfer.critic_warmup=5000"]),
     "replay_lr": ("whole-model, the source's buffer 50/50, the learning rate where the source ended (5.5e-4)",
-                  ["transfer=whole", "transfer.replay=true", "lr=0.00055"]),
+                  ["transfer=whole_paper", "transfer.replay=true", "lr=0.00055"]),
     "replay_warmup_lr": ("whole-model, the source's buffer 50/50, 5 k steps of critic warm-up, lr 5.5e-4",
-                         ["transfer=whole", "transfer.replay=true", "transfer.critic_warmup=5000", "lr=0.00055"]),
-    "policy_paper": ("policy-only, the paper's: fresh critic and temperature", ["transfer=policy"]),
+                         ["transfer=whole_paper", "transfer.replay=true", "transfer.critic_warmup=5000", "lr=0.00055"]),
+    "replay_pretrain": ("whole-model, 10 k critic-only updates at once, the source's buffer 50/50",
+                        ["transfer=whole_paper", "transfer.critic_pretrain=10000", "transfer.replay=true"]),
+    "policy_paper": ("policy-only, the paper's: fresh critic and temperature", ["transfer=policy_paper"]),
     "policy_warmup": ("policy-only, 5 k steps of critic warm-up (actor frozen)",
-                      ["transfer=policy", "transfer.critic_warmup=5000"]),
+                      ["transfer=policy_paper", "transfer.critic_warmup=5000"]),
     "policy_replay": ("policy-only, critic warm-up, the source's temperature and buffer 50/50",
-                      ["transfer=policy", "transfer.critic_warmup=5000", "transfer.temperature=source",
+                      ["transfer=policy_paper", "transfer.critic_warmup=5000", "transfer.temperature=source",
                        "transfer.replay=true"]),
     "policy_pretrain": ("policy-only, 20 k critic-only updates at once on the source's buffer, its temperature, "
-                        "the buffer 50/50", ["transfer=policy", "transfer.critic_pretrain=20000",
-                                             "transfer.temperature=source", "transfer.replay=true"]),
+                        "the buffer 50/50: transfer=policy",
+                        ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
+                         "transfer.replay=true"]),
     "policy_pretrain_fresh": ("policy-only, 20 k critic-only updates at once on the source's buffer, "
-                              "the buffer 50/50, a fresh temperature", ["transfer=policy", "transfer.critic_pretrain=20000",
-                                                                       "transfer.replay=true"]),
-    "replay_pretrain": ("whole-model, 10 k critic-only updates at once, the source's buffer 50/50",
-                        ["transfer=whole", "transfer.critic_pretrain=10000", "transfer.replay=true"]),
+                              "the buffer 50/50, a fresh temperature",
+                              ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.replay=true"]),
 }
 
 
@@ -92,7 +96,12 @@ def command(source: Path, out: Path, task: str, variant: str, seeds: int, steps:
 
 
 def seed_folders(out: Path, task: str, variant: str) -> list[Path]:
-    return sorted(run_folder(out, task, variant).glob("*/seed=*"), key=lambda p: int(p.name.split("=")[1]))
+    """The seed folders of a variant's one condition folder; two of them are an older definition's runs."""
+    conditions = sorted(p for p in run_folder(out, task, variant).glob("*") if p.is_dir())
+    if len(conditions) > 1:
+        raise SystemExit(f"{run_folder(out, task, variant)} holds {len(conditions)} condition folders, runs of "
+                         "different definitions of this variant: keep one (move the others away)")
+    return sorted(conditions[0].glob("seed=*"), key=lambda p: int(p.name.split("=")[1])) if conditions else []
 
 
 def binned(episodes_csv: Path, steps: int) -> list[float]:
