@@ -157,7 +157,7 @@ def test_rewards_recomputed_from_observations_equal_the_env_rewards(task):
         obs = next_obs
     if task == "push":
         assert info["fractional_success"] > 0.5
-    got = reward_from_observations(env.task, env._observer, np.array(observations), np.array(next_observations), env.dt)
+    got = env.rewards_of(np.array(observations), np.array(next_observations))
     np.testing.assert_allclose(got, rewards, atol=2e-6)
     # Relabelling with the other task's reward gives that task's rewards, not these.
     other = TriFingerEnv(task="push" if task == "grasp" else "grasp", intervention_space="paper").task
@@ -176,8 +176,7 @@ def test_a_run_samples_the_source_buffer_relabelled_and_resumes_it(source, tmp_p
     offline = run.sampler.offline
     source_state = torch.load(tmp_path / "grasp" / "checkpoints" / "replay.pt", weights_only=True)
     assert len(offline) == 300 and torch.equal(offline.obs, source_state["obs"])
-    expected = reward_from_observations(run.env.task, run.env._observer, source_state["obs"].numpy(),
-                                        source_state["next_obs"].numpy(), run.env.dt)
+    expected = run.env.rewards_of(source_state["obs"].numpy(), source_state["next_obs"].numpy())
     np.testing.assert_allclose(offline.rewards.numpy(), expected, rtol=1e-5, atol=1e-6)  # the push's reward now
     assert not np.allclose(offline.rewards.numpy(), source_state["rewards"].numpy())
     run.close()

@@ -20,7 +20,7 @@ from trifinger_mj.sim import (
     TriFingerSim,
 )
 from trifinger_mj.task import (AABB, SUCCESS_THRESHOLD, GraspReward, GraspTask, Observer, PushReward, aabb, make_task,
-                               overlap)
+                               overlap, reward_from_observations)
 
 CONTEXT_VARIABLES = ("block_mass", "block_friction", "floor_friction")
 MAX_RESAMPLES = 10  # CausalWorld retries an infeasible intervention 5 times; samplers here draw up to 10
@@ -196,6 +196,11 @@ class TriFingerEnv(gym.Env):
         if self._grasp:
             info.update(self.task.measures(self.sim))
         return observation, reward, False, self._steps >= self.max_episode_steps, info
+
+    def rewards_of(self, obs: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
+        """What this env's reward pays for each transition obs -> next_obs ([N, obs_dim]), from the
+        observations alone (relabels a transfer source's replay buffer: task.reward_from_observations)."""
+        return reward_from_observations(self.task, self._observer, obs, next_obs, self.dt)
 
     def do_intervention(self, values: Mapping[str, Any]) -> dict[str, np.ndarray]:
         """Apply interventions now, mid-episode. Invalid values raise ValueError and change nothing.

@@ -44,7 +44,6 @@ from trifinger_mj.env import PhysicsError
 from trifinger_mj.evaluation import GRASP_MEASURES, run_episodes, summarize
 from trifinger_mj.run_lock import RunLock
 from trifinger_mj.run_log import RunLog
-from trifinger_mj.task import reward_from_observations
 from trifinger_mj.transfer import apply_transfer, load_source_replay
 
 CONFIRM_SEED_OFFSET = 5_000  # stop_at's confirmation episodes: eval.seed + this on (the study's final ones: 20000)
@@ -215,14 +214,8 @@ class Run:
         if not same_reward and source_n_step > 1:
             raise ValueError(f"transfer.replay: the source {checkpoint} stored {source_n_step}-step returns of another "
                              "reward, which cannot be recomputed from its observations: set transfer.replay=false")
-        env = self.env
-
-        def relabel(obs: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
-            return reward_from_observations(env.task, env._observer, obs, next_obs, env.dt)
-
         seed = int(np.random.SeedSequence([config.seed, 2]).generate_state(1)[0])
-        return load_source_replay(checkpoint, self.agent.device, config.agent.timeout_as_terminal,
-                                  None if same_reward else relabel, seed)
+        return load_source_replay(checkpoint, self.agent.device, None if same_reward else self.env.rewards_of, seed)
 
     def _resume(self) -> list[str]:
         config, cfg = self.config, self.config.agent

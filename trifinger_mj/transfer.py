@@ -19,8 +19,10 @@ settings are the paper's SB3 pipeline: load the parts and learn on fresh data.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from trifinger_mj.agent import POLICY_ONLY, SAC, WHOLE_MODEL, ReplayBuffer, load
@@ -130,8 +132,8 @@ def missing_replay(checkpoint: Path) -> str:
             "not exist; train the source with save_replay=true, or set transfer.replay=false")
 
 
-def load_source_replay(checkpoint: str | Path, device: torch.device | str, timeout_as_terminal: bool,
-                       relabel: "RewardRelabel | None", seed: int) -> ReplayBuffer:
+def load_source_replay(checkpoint: str | Path, device: torch.device | str,
+                       relabel: Callable[[np.ndarray, np.ndarray], np.ndarray] | None, seed: int) -> ReplayBuffer:
     """The source run's replay buffer as a fixed buffer of its own, rewards recomputed by ``relabel`` (this
     run's reward as a function of (obs, next_obs)) where the source was paid otherwise."""
     path = source_replay_path(Path(checkpoint))
@@ -146,7 +148,7 @@ def load_source_replay(checkpoint: str | Path, device: torch.device | str, timeo
     if size == 0:
         raise ValueError(f"{path} holds no transitions; set transfer.replay=false")
     obs_dim, act_dim = state["obs"].shape[1], state["actions"].shape[1]
-    buffer = ReplayBuffer(size, obs_dim, act_dim, device, timeout_as_terminal, seed=seed)
+    buffer = ReplayBuffer(size, obs_dim, act_dim, device, seed=seed)  # its dones come with the state
     buffer.load_state_dict(state)
     if relabel is not None:
         buffer.rewards[:] = torch.as_tensor(relabel(buffer.obs.cpu().numpy(), buffer.next_obs.cpu().numpy()),
