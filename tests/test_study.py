@@ -612,3 +612,9 @@ def test_report_without_results_says_not_run_yet(tmp_path):
     path = study_report.build_report(s, tmp_path / "nothing", tmp_path / "docs")
     text = path.read_text()
     assert "0 agree, 0 disagree, 0 inconclusive at this scale, 23 not run yet" in text
+
+
+def test_exported_text_holds_no_path_of_this_machine(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    text = f'{{"checkpoint": "{tmp_path}/runs/study/x/seed=0/checkpoints/final.pt", "other": "/elsewhere/a"}}'
+    assert study._portable(text.encode()) == b'{"checkpoint": "runs/study/x/seed=0/checkpoints/final.pt", "other": "/elsewhere/a"}'

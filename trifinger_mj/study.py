@@ -1366,7 +1366,7 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
     src = run.run_dir
     final = src / "checkpoints" / "final.pt"
     transfer = out / TRANSFER_CHECKPOINT
-    summary = (src / "summary.json").read_bytes()
+    summary = _portable((src / "summary.json").read_bytes())
     evaluated = eval_state(plan, run) == "done"  # results of an earlier final agent are not this run's
     eval_json = src / "eval" / "results.json"
     exported_eval = out / "eval" / "results.json"
@@ -1380,7 +1380,7 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
         changed = True
     unchanged = (same_summary and (out / "config.yaml").exists() and (out / "curve.csv").exists()
                  and (not evaluated or (exported_eval.exists()
-                                        and exported_eval.read_bytes() == eval_json.read_bytes())))
+                                        and exported_eval.read_bytes() == _portable(eval_json.read_bytes()))))
     if unchanged:
         return changed
     with open(src / "episodes.csv", newline="") as f:
@@ -1391,18 +1391,24 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
     changed |= _write_if_changed(out / "summary.json", summary)
     for name in ("evaluations.csv",):
         if (src / name).exists():
-            changed |= _write_if_changed(out / name, (src / name).read_bytes())
+            changed |= _write_if_changed(out / name, _portable((src / name).read_bytes()))
     for name in ("results.json", "results.csv"):
         if evaluated and (src / "eval" / name).exists():
-            changed |= _write_if_changed(out / "eval" / name, (src / "eval" / name).read_bytes())
+            changed |= _write_if_changed(out / "eval" / name, _portable((src / "eval" / name).read_bytes()))
     extra = read_extra(final)
     record = extra.get("record") or extra.get("config") if isinstance(extra, dict) else None
     overrides = (src / ".hydra" / "overrides.yaml")
     config = {"run": {"key": run.key, "command": "python " + shlex.join(plan.train_command(run)[1:]),
                       "overrides": yaml.safe_load(overrides.read_text()) if overrides.exists() else None},
               "config": record}
-    changed |= _write_if_changed(out / "config.yaml", yaml.safe_dump(config, sort_keys=False).encode())
+    changed |= _write_if_changed(out / "config.yaml", _portable(yaml.safe_dump(config, sort_keys=False).encode()))
     return changed
+
+
+def _portable(data: bytes) -> bytes:
+    """Exported text with this machine's working directory cut from its paths: results/ is read on other
+    machines, where `runs/...` means the same run and `/home/someone/...` nothing."""
+    return data.replace(f"{Path.cwd().resolve()}{os.sep}".encode(), b"")
 
 
 def run_export(plan: Plan, runs: list[RunSpec]) -> list[str]:

@@ -3,7 +3,7 @@ run:
   command: python -m trifinger_mj.train task.env.max_target_step=0.03 agent.lr=0.001
     agent.lr_final=0.0001 eval.every=10000 eval.episodes=10 torch_threads=1 save_replay=True
     task=goal +experiment=small/curriculum curriculum=three_stage total_steps=150000
-    'curriculum.switch_at=[19500,60000]' population=3 seed=0 out_dir=/work/main/runs/study/small
+    'curriculum.switch_at=[19500,60000]' population=3 seed=0 out_dir=runs/study/small
   overrides:
   - task.env.max_target_step=0.03
   - agent.lr=0.001
@@ -19,7 +19,7 @@ run:
   - curriculum.switch_at=[19500,60000]
   - population=3
   - seed=0
-  - out_dir=/work/main/runs/study/small
+  - out_dir=runs/study/small
 config:
   eval:
     every: 10000
@@ -86,4 +86,4 @@ config:
   torch_threads: 1
   quiet: false
   population: 3
-  out_dir: /work/main/runs/study/small
+  out_dir: runs/study/small

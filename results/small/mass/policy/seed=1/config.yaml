@@ -2,8 +2,8 @@ run:
   key: mass/policy/seed=1
   command: python -m trifinger_mj.train task.env.max_target_step=0.03 agent.lr=0.001
     agent.lr_final=0.0001 eval.every=10000 eval.episodes=10 torch_threads=1 save_replay=True
-    task=mass +experiment=small/finetune transfer=policy total_steps=150000 'transfer.source="/work/main/runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=${seed}"'
-    population=3 seed=0 out_dir=/work/main/runs/study/small
+    task=mass +experiment=small/finetune transfer=policy total_steps=150000 'transfer.source="runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=${seed}"'
+    population=3 seed=0 out_dir=runs/study/small
   overrides: null
 config:
   eval:
@@ -38,7 +38,7 @@ config:
   transfer:
     name: policy
     mode: policy
-    source: /work/main/runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=1
+    source: runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=1
     warmup_with_policy: true
   agent:
     name: cpu_fast
@@ -67,4 +67,4 @@ config:
   torch_threads: 1
   quiet: false
   population: 3
-  out_dir: /work/main/runs/study/small
+  out_dir: runs/study/small

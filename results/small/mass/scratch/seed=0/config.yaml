@@ -2,7 +2,7 @@ run:
   key: mass/scratch/seed=0
   command: python -m trifinger_mj.train task.env.max_target_step=0.03 agent.lr=0.001
     agent.lr_final=0.0001 eval.every=10000 eval.episodes=10 torch_threads=1 save_replay=True
-    task=mass +experiment=small/baseline total_steps=150000 population=3 seed=0 out_dir=/work/main/runs/study/small
+    task=mass +experiment=small/baseline total_steps=150000 population=3 seed=0 out_dir=runs/study/small
   overrides:
   - task.env.max_target_step=0.03
   - agent.lr=0.001
@@ -16,7 +16,7 @@ run:
   - total_steps=150000
   - population=3
   - seed=0
-  - out_dir=/work/main/runs/study/small
+  - out_dir=runs/study/small
 config:
   eval:
     every: 10000
@@ -79,4 +79,4 @@ config:
   torch_threads: 1
   quiet: false
   population: 3
-  out_dir: /work/main/runs/study/small
+  out_dir: runs/study/small

@@ -2,7 +2,7 @@ run:
   key: pretrain/fixed/seed=1
   command: python -m trifinger_mj.train task.env.max_target_step=0.03 agent.lr=0.001
     agent.lr_final=0.0001 eval.every=10000 eval.episodes=10 torch_threads=1 save_replay=True
-    +experiment=small/pretrain_fixed total_steps=200000 population=3 seed=0 out_dir=/work/main/runs/study/small
+    +experiment=small/pretrain_fixed total_steps=200000 population=3 seed=0 out_dir=runs/study/small
   overrides: null
 config:
   eval:
@@ -66,4 +66,4 @@ config:
   torch_threads: 1
   quiet: false
   population: 3
-  out_dir: /work/main/runs/study/small
+  out_dir: runs/study/small

@@ -3,8 +3,8 @@ run:
   command: python -m trifinger_mj.train task.env.max_target_step=0.03 agent.lr=0.001
     agent.lr_final=0.0001 eval.every=10000 eval.episodes=10 torch_threads=1 save_replay=True
     task=size task.stages.advanced=size_advanced_text +experiment=small/finetune transfer=policy
-    total_steps=150000 'transfer.source="/work/main/runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=${seed}"'
-    population=3 seed=0 out_dir=/work/main/runs/study/small
+    total_steps=150000 'transfer.source="runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=${seed}"'
+    population=3 seed=0 out_dir=runs/study/small
   overrides: null
 config:
   eval:
@@ -39,7 +39,7 @@ config:
   transfer:
     name: policy
     mode: policy
-    source: /work/main/runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=2
+    source: runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=2
     warmup_with_policy: true
   agent:
     name: cpu_fast
@@ -68,4 +68,4 @@ config:
   torch_threads: 1
   quiet: false
   population: 3
-  out_dir: /work/main/runs/study/small
+  out_dir: runs/study/small
