@@ -73,3 +73,27 @@ def test_a_ratio_against_a_baseline_without_area_is_not_a_number():
     assert all(np.isnan(metrics.bootstrap_compare([0.5, 0.6], [0.0, 0.0], ratio=True)))
     value, low, high = metrics.bootstrap_compare([0.5, 0.6], [0.0, 0.2], ratio=True)
     assert value == pytest.approx(5.5) and np.isfinite(low) and np.isfinite(high)  # zero-area resamples left out
+
+
+def test_window_mean_counts_the_episodes_ending_inside():
+    steps, values = np.array([100, 200, 300, 400]), np.array([0.0, 1.0, 0.5, 0.25])
+    assert metrics.window_mean(steps, values, 100, 300) == pytest.approx(0.75)  # (100, 300]: 200 and 300
+    assert np.isnan(metrics.window_mean(steps, values, 400, 500))
+
+
+def test_steps_to_threshold_counts_from_the_start():
+    steps = np.arange(1, 11) * 100.0
+    values = np.array([0.9, 0.9, 0.0, 0.0, 0.0, 0.2, 0.6, 0.8, 0.9, 0.9])
+    # Before step 300 the curve is high, but only what follows the start counts: the mean of two reaches 0.7
+    # at episode 8 (step 800), 500 steps after the start.
+    assert metrics.steps_to_threshold(steps, values, 0.7, 2, start=300) == pytest.approx(500)
+    assert metrics.steps_to_threshold(steps, values, 0.95, 2, start=300) is None
+
+
+def test_switch_drop_and_recovery():
+    steps = np.arange(1, 21) * 10.0
+    values = np.r_[np.full(10, 0.6), [0.0, 0.1, 0.2, 0.4, 0.6, 0.7, 0.7, 0.7, 0.7, 0.7]]
+    before, after, recovery = metrics.switch_drop(steps, values, switch=100, span=50, window=1)
+    assert before == pytest.approx(0.6)
+    assert after == pytest.approx(np.mean([0.0, 0.1, 0.2, 0.4, 0.6]))
+    assert recovery == pytest.approx(50)  # episode 15 (step 150) is back at 0.6

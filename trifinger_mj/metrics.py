@@ -106,3 +106,34 @@ def bootstrap_ci(samples: np.ndarray, confidence: float = 0.95, resamples: int =
     tail = 100 * (1 - confidence) / 2
     low, high = np.percentile(means, [tail, 100 - tail])
     return mean, float(low), float(high)
+
+
+# The study's endpoints (trifinger_mj.study.report): each fixed before the runs, on spans of env steps so
+# that every condition of a task is measured on the same stretch of its target task.
+
+
+def window_mean(steps: np.ndarray, values: np.ndarray, start: float, end: float) -> float:
+    """The mean of the episodes that end in (start, end] env steps; NaN if none does."""
+    steps, values = np.asarray(steps, dtype=float), np.asarray(values, dtype=float)
+    inside = (steps > start) & (steps <= end)
+    return float(values[inside].mean()) if inside.any() else float("nan")
+
+
+def steps_to_threshold(steps: np.ndarray, values: np.ndarray, threshold: float, window: int,
+                       start: float = 0.0) -> float | None:
+    """Env steps from `start` until the rolling mean of the episodes after it first reaches `threshold` (full
+    windows only); None if it never does."""
+    steps, values = np.asarray(steps, dtype=float), np.asarray(values, dtype=float)
+    after = steps > start
+    reached = time_to_threshold(steps[after], values[after], threshold, window)
+    return None if reached is None else reached - start
+
+
+def switch_drop(steps: np.ndarray, values: np.ndarray, switch: float, span: float,
+                window: int) -> tuple[float, float, float | None]:
+    """What a curriculum's switch at env step `switch` costs: the mean over `span` env steps before it (the
+    level the stage had reached), the mean over `span` after it, and the env steps after the switch until the
+    rolling mean of `window` episodes is back at the level before (None if never)."""
+    before = window_mean(steps, values, switch - span, switch)
+    after = window_mean(steps, values, switch, switch + span)
+    return before, after, steps_to_threshold(steps, values, before, window, start=switch)
