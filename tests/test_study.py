@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 import yaml
 
-from trifinger_mj import analyze, study, study_report
+from trifinger_mj import analyze, study
+from trifinger_mj.study import report as study_report
 from trifinger_mj.agent import SAC, WHOLE_MODEL, SACConfig, load, save
 from trifinger_mj.paths import data_dir
 

@@ -1464,7 +1464,7 @@ def _acquire(lock: Path) -> None:
 
 
 def run_study(plan: Plan, runs: list[RunSpec]) -> int:
-    from trifinger_mj import study_report
+    from trifinger_mj.study import report
 
     lock = plan.runs_dir / ".study.lock"
     _acquire(lock)
@@ -1490,7 +1490,7 @@ def run_study(plan: Plan, runs: list[RunSpec]) -> int:
             runner.phase = "report"
             problems += run_export(plan, plan.runs)
             problems += run_analysis(plan, runner)
-            path = study_report.build_report(plan.study, plan.results_dir, plan.docs_dir)
+            path = report.build_report(plan.study, plan.results_dir, plan.docs_dir)
             print(f"report: {path}")
         print(summary_text(plan, runs), flush=True)
     finally:
@@ -1528,9 +1528,9 @@ def main(argv: list[str] | None = None) -> int:
         runs_dir = args.runs or Path("runs") / "study" / study.name
         results_dir = args.results or Path("results") / study.name
         if args.report_only:
-            from trifinger_mj import study_report
+            from trifinger_mj.study import report
 
-            path = study_report.build_report(study, results_dir, args.docs)
+            path = report.build_report(study, results_dir, args.docs)
             print(f"report: {path} (from {results_dir})")
             return 0
         plan = build_plan(study, runs_dir, results_dir, args.docs, use_cache=args.dry_run or args.status)
@@ -1546,6 +1546,3 @@ def main(argv: list[str] | None = None) -> int:
         print(f"study: {err}", file=sys.stderr)
         return 2
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,3 @@
+from trifinger_mj.study import main
+
+raise SystemExit(main())
