@@ -4,7 +4,7 @@ Each variant trains on the fixed push and on the random-goal task, several seeds
 runs at a time:
 
     python -m trifinger_mj.bench learning [--variants cpu_fast,n_step3,layer_norm,layer_norm_utd1,crossq]
-        [--tasks fixed,goal] [--seeds 3] [--minutes 20] [--jobs 2] [--rate-steps 6000] [--final-episodes 100]
+        [--tasks fixed,goal,mass] [--seeds 3] [--minutes 20] [--jobs 2] [--rate-steps 6000] [--final-episodes 100]
         [--out runs/learning] [--results results/learning] [--report-only]
 
 The wall budget becomes a step budget per variant: first each variant trains --rate-steps env steps on the
@@ -52,6 +52,8 @@ TASKS = {  # name: (overrides, thresholds on the evaluations' fractional success
     "fixed": (["task=fixed_quick"], (0.5, 0.8, 0.9)),  # the default run's task
     "goal": (["+experiment=small/baseline", "task=goal", "task.env.max_target_step=0.03", "agent.lr=0.001",
               "agent.lr_final=0.0001"], (0.3, 0.5)),
+    "mass": (["+experiment=small/baseline", "task=mass", "task.env.max_target_step=0.03", "agent.lr=0.001",
+              "agent.lr_final=0.0001"], (0.3, 0.6)),
 }
 CROSSQ = ["agent.crossq=true", "agent.tau=1.0", "agent.policy_delay=3", "agent.adam_beta1=0.5"]
 VARIANTS = {  # name: (what it is, overrides of cpu_fast); the default list trains the first five
