@@ -21,10 +21,18 @@ import numpy as np
 import pytest
 import yaml
 
-from trifinger_mj import analyze, study
-from trifinger_mj.study import report as study_report
+from trifinger_mj import analyze
 from trifinger_mj.agent import SAC, WHOLE_MODEL, SACConfig, load, save
 from trifinger_mj.paths import data_dir
+from trifinger_mj.study import report as study_report
+from trifinger_mj.study.cli import main
+from trifinger_mj.study.definition import load_study
+from trifinger_mj.study.export import CURVE_FIELDS, TRANSFER_CHECKPOINT, _portable, binned_curve, export_run
+from trifinger_mj.study.plan import PLAN_CACHE, RunSpec, build_plan, launch_units, sweeps
+from trifinger_mj.study.progress import dry_run_text
+from trifinger_mj.study.run import Runner
+from trifinger_mj.study.schedule import makespan_with_needs
+from trifinger_mj.study.state import eval_state, last_step, run_done, run_state
 
 from test_run_folder import descendants, hold_lock, wait_until_gone
 
@@ -56,7 +64,7 @@ def files_under(root: Path) -> dict[str, float]:
 @pytest.fixture(scope="module")
 def small_plan(tmp_path_factory):
     root = tmp_path_factory.mktemp("small")
-    return study.build_plan(study.load_study(SMALL), root / "runs", root / "results", root / "docs")
+    return build_plan(load_study(SMALL), root / "runs", root / "results", root / "docs")
 
 
 def test_small_study_plan_order_dependencies_and_budgets(small_plan):
@@ -103,7 +111,7 @@ def test_sweeps_are_exact_products(small_plan):
     parser = OverridesParser.create()
     for phase in ("pretrain", "target"):
         runs = small_plan.phase(phase)
-        groups = study.sweeps(small_plan, runs)
+        groups = sweeps(small_plan, runs)
         assert sorted(r.key for g in groups for r in g) == sorted(r.key for r in runs)
         assert len(groups) < len(runs) / 2  # seeds and conditions that differ in one key share a sweep
         for group in groups:
@@ -117,7 +125,7 @@ def test_sweeps_are_exact_products(small_plan):
 
 def test_source_seed_zero_fine_tunes_every_seed_from_seed_zero(tmp_path):
     path = variant(tmp_path, "zero", source_seed=0)
-    plan = study.build_plan(study.load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    plan = build_plan(load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
     assert [r.key for r in plan.phase("pretrain")] == ["pretrain/fixed/seed=0"]
     fine = [r for r in plan.runs if r.source is not None]
     assert len(fine) == 2 and all(r.source.key == "pretrain/fixed/seed=0" for r in fine)
@@ -128,8 +136,8 @@ def test_population_pools_every_conditions_seeds(tmp_path):
     conditions = {**yaml.safe_load(TINY.read_text())["conditions"],
                   "middle": {"overrides": ["+experiment=small/curriculum"], "switch_at": [0.5]}}
     path = variant(tmp_path, "pop", population=True, launch="runs", conditions=conditions)
-    plan = study.build_plan(study.load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
-    units = study.launch_units(plan, plan.runs)
+    plan = build_plan(load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    units = launch_units(plan, plan.runs)
     assert sorted(sorted(r.key for r in u) for u in units) == sorted([
         ["pretrain/fixed/seed=0", "pretrain/fixed/seed=1"], ["goal/scratch/seed=0", "goal/scratch/seed=1"],
         ["goal/middle/seed=0", "goal/middle/seed=1"], ["goal/whole/seed=0", "goal/whole/seed=1"]])
@@ -147,7 +155,7 @@ def test_dry_run_lists_everything_and_changes_nothing(tmp_path, capsys, monkeypa
     monkeypatch.setattr(subprocess, "Popen", refuse)
     monkeypatch.setattr(subprocess, "run", refuse)
     before = files_under(tmp_path)
-    assert study.main(["--config", str(TINY), *dirs(tmp_path), "--dry-run"]) == 0
+    assert main(["--config", str(TINY), *dirs(tmp_path), "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert files_under(tmp_path) == before and not (tmp_path / "runs").exists()
     for key in ("pretrain/fixed/seed=0", "pretrain/fixed/seed=1", "goal/scratch/seed=1", "goal/whole/seed=0"):
@@ -172,7 +180,7 @@ def test_dry_run_lists_everything_and_changes_nothing(tmp_path, capsys, monkeypa
 ])
 def test_bad_study_file_fails_before_anything_runs(tmp_path, capsys, change, message):
     path = variant(tmp_path, "bad", **change)
-    assert study.main(["--config", str(path), *dirs(tmp_path)]) == 2
+    assert main(["--config", str(path), *dirs(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert message in err and str(path) in err, err
     assert not (tmp_path / "runs").exists()
@@ -188,7 +196,7 @@ def tiny_study(tmp_path_factory):
     result = subprocess.run([sys.executable, "-m", "trifinger_mj.study", "tiny", *dirs(root)], capture_output=True,
                             text=True, timeout=900)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    plan = study.build_plan(study.load_study(TINY), root / "runs", root / "results", root / "docs")
+    plan = build_plan(load_study(TINY), root / "runs", root / "results", root / "docs")
     return root, plan, result.stdout
 
 
@@ -196,7 +204,7 @@ def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
     root, plan, out = tiny_study
     assert len(plan.runs) == 6
     for run in plan.runs:
-        assert study.run_done(run) and study.eval_state(plan, run) == "done", run.key
+        assert run_done(run) and eval_state(plan, run) == "done", run.key
         splits = json.loads((run.run_dir / "eval" / "results.json").read_text())["splits"]
         assert set(splits) == set(run.splits)
         exported = root / "results" / run.export_key
@@ -205,10 +213,10 @@ def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
         config = yaml.safe_load((exported / "config.yaml").read_text())
         assert config["config"]["seed"] == run.seed and "trifinger_mj.train" in config["run"]["command"]
         # a pre-training run's networks are exported as a transfer source that works without runs/
-        assert (exported / study.TRANSFER_CHECKPOINT).is_file() == (run.phase == "pretrain")
+        assert (exported / TRANSFER_CHECKPOINT).is_file() == (run.phase == "pretrain")
         if run.phase == "pretrain":
             agent = SAC(56, 9, SACConfig(device="cpu", hidden_sizes=(32, 32)))
-            loaded = load(exported / study.TRANSFER_CHECKPOINT, agent, WHOLE_MODEL)
+            loaded = load(exported / TRANSFER_CHECKPOINT, agent, WHOLE_MODEL)
             assert loaded.counters["env_steps"] == run.total_steps
     sizes = sum(p.stat().st_size for p in (root / "results").rglob("*") if p.is_file() and p.suffix != ".pt")
     assert sizes < 200_000
@@ -223,8 +231,8 @@ def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
     starts = [line for line in out.splitlines() if " start " in line and "analyze" not in line]
     assert "pretrain/fixed" in starts[0] and all("evaluate" in s for s in starts[-6:])
     # the composed plan is cached for --status, and the cache gives the same plan
-    cached = study.build_plan(study.load_study(TINY), root / "runs", root / "results", root / "docs", use_cache=True)
-    assert (root / "runs" / study.PLAN_CACHE).is_file()
+    cached = build_plan(load_study(TINY), root / "runs", root / "results", root / "docs", use_cache=True)
+    assert (root / "runs" / PLAN_CACHE).is_file()
     assert [(r.run_dir, r.overrides, r.total_steps) for r in cached.runs] == \
         [(r.run_dir, r.overrides, r.total_steps) for r in plan.runs]
     # analyze reads the exported layout
@@ -238,7 +246,7 @@ def test_rerun_skips_everything_finished(tiny_study, capsys):
                            *(root / "runs").rglob("final.pt"), *(root / "results").rglob("*"),
                            *(root / "docs").rglob("*")] if p.is_file()]
     before = {p: p.stat().st_mtime_ns for p in watched}
-    assert study.main(["tiny", *dirs(root)]) == 0
+    assert main(["tiny", *dirs(root)]) == 0
     out = capsys.readouterr().out
     assert "phase pretrain: nothing to train" in out and "phase target: nothing to train" in out
     assert "phase evaluate: nothing to evaluate" in out and " start " not in out
@@ -252,12 +260,12 @@ def test_export_leaves_out_evaluations_of_an_earlier_final_agent(tiny_study, tmp
     shutil.copytree(source.run_dir, run.run_dir)
     copy = dataclasses.replace(plan, results_dir=tmp_path / "results")
     out = copy.results_dir / run.export_key
-    assert study.export_run(copy, run) and (out / "eval" / "results.json").is_file()
+    assert export_run(copy, run) and (out / "eval" / "results.json").is_file()
     final = run.run_dir / "checkpoints" / "final.pt"  # the run trained on (extended): its evaluation is stale
     later = (run.run_dir / "eval" / "results.json").stat().st_mtime + 10
     os.utime(final, (later, later))
-    assert study.eval_state(copy, run) == "stale"
-    assert study.export_run(copy, run) and not (out / "eval").exists()
+    assert eval_state(copy, run) == "stale"
+    assert export_run(copy, run) and not (out / "eval").exists()
     assert (out / "curve.csv").is_file() and (out / "summary.json").is_file()
 
 
@@ -266,7 +274,7 @@ def test_report_only_rebuilds_the_report_from_results_alone(tiny_study, tmp_path
     hidden = root / "runs_hidden"
     (root / "runs").rename(hidden)  # no run folders: the report comes from results/ alone
     try:
-        assert study.main(["tiny", "--report-only", "--results", str(root / "results"), "--docs", str(tmp_path)]) == 0
+        assert main(["tiny", "--report-only", "--results", str(root / "results"), "--docs", str(tmp_path)]) == 0
     finally:
         hidden.rename(root / "runs")
     rebuilt = (tmp_path / "study_tiny.md").read_text()
@@ -287,7 +295,7 @@ def test_single_jobs_are_evaluated_and_exported_as_they_finish(tmp_path):
     def at(word: str, what: str) -> int:
         return next(n for n, line in enumerate(lines) if f" {word} " in line and f" {what} " in f"{line} ")
 
-    plan = study.build_plan(study.load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    plan = build_plan(load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
     for run in plan.runs:
         assert at("done", run.key) < at("start", f"evaluate {run.key}"), run.key
         if run.source is not None:
@@ -305,7 +313,7 @@ def test_a_killed_run_resumes_where_it_stopped(tmp_path):
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     command = [sys.executable, "-m", "trifinger_mj.study", "--config", str(path), *dirs(tmp_path),
                "--select", "goal/scratch/seed=0"]
-    plan = study.build_plan(study.load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    plan = build_plan(load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
     run = next(r for r in plan.runs if r.key == "goal/scratch/seed=0")
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 300
@@ -315,13 +323,13 @@ def test_a_killed_run_resumes_where_it_stopped(tmp_path):
     proc.send_signal(signal.SIGTERM)
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 130, out
-    assert not study.run_done(run) and study.run_state(run, set()) in ("interrupted", "running")
-    stopped_at = study.last_step(run)
+    assert not run_done(run) and run_state(run, set()) in ("interrupted", "running")
+    stopped_at = last_step(run)
     assert 0 < stopped_at < 3000
     time.sleep(0.1)
     result = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    assert study.run_done(run)
+    assert run_done(run)
     assert "resuming" in (run.run_dir / "train.log").read_text()
     with open(run.run_dir / "episodes.csv", newline="") as f:
         steps = [int(r["env_step"]) for r in csv.DictReader(f)]
@@ -356,13 +364,13 @@ def test_a_stopped_study_leaves_no_process_behind(tmp_path, stop):
 
 
 def test_a_rerun_that_finds_a_run_in_use_says_it_is_still_running(tmp_path):
-    plan = study.build_plan(study.load_study(TINY), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    plan = build_plan(load_study(TINY), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
     run = next(r for r in plan.runs if r.key == "goal/scratch/seed=0")
     holder = hold_lock(run.run_dir)  # e.g. an earlier sitting's job, still training
     try:
         result = subprocess.run([sys.executable, "-m", "trifinger_mj.study", "tiny", *dirs(tmp_path),
                                  "--select", run.key], capture_output=True, text=True, timeout=300)
-        assert study.run_state(run, set()) == "running"
+        assert run_state(run, set()) == "running"
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
@@ -373,30 +381,30 @@ def test_a_rerun_that_finds_a_run_in_use_says_it_is_still_running(tmp_path):
 
 
 def test_status_counts_a_run_as_running_while_its_lock_is_held_and_resumes_from_its_checkpoint(tmp_path):
-    plan = study.build_plan(study.load_study(TINY), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    plan = build_plan(load_study(TINY), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
     run = plan.runs[0]
     (run.run_dir / "checkpoints").mkdir(parents=True)
     # killed at env step 1,050 just now, its last checkpoint at 1,000: fresh files, no process
     (run.run_dir / "episodes.csv").write_text("env_step,episode\n1000,40\n1050,42\n")
     agent = SAC(56, 9, SACConfig(device="cpu", hidden_sizes=(32, 32)))
     save(run.run_dir / "checkpoints" / "latest.pt", agent, extra={"loop": {"env_steps": 1000}})
-    assert study.run_state(run, set()) == "interrupted"
+    assert run_state(run, set()) == "interrupted"
     assert f"{run.key:<32} {run.total_steps:>9,} steps  interrupted at step 1,000: resumes" in \
-        study.dry_run_text(plan, plan.runs)
+        dry_run_text(plan, plan.runs)
     holder = hold_lock(run.run_dir)
     try:
-        assert study.run_state(run, set()) == "running"
+        assert run_state(run, set()) == "running"
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
-    assert study.run_state(run, set()) == "interrupted"
+    assert run_state(run, set()) == "interrupted"
 
 
 def test_runner_starts_each_job_once_its_dependency_is_done_and_skips_what_waits_on_a_failure(tmp_path, capsys):
     # Two lanes: "tune" waits on "pre" while "other", which needs nothing, takes the free lane at once;
     # "after_bad" waits on "bad", which fails, so it never starts and the runner still returns. A job is
     # done when it has written its marker file, as a run is when it has written its final checkpoint.
-    runner = study.Runner(SimpleNamespace(runs_dir=tmp_path), tmp_path / "lock")
+    runner = Runner(SimpleNamespace(runs_dir=tmp_path), tmp_path / "lock")
 
     def job(name: str, code: int = 0) -> tuple[str, list[str], Path]:
         script = f"import pathlib, time; time.sleep(0.5); pathlib.Path({str(tmp_path / name)!r}).touch()"
@@ -417,7 +425,7 @@ def test_runner_starts_each_job_once_its_dependency_is_done_and_skips_what_waits
 
 
 def test_a_failing_after_job_step_does_not_stop_the_other_jobs(tmp_path, capsys):
-    runner = study.Runner(SimpleNamespace(runs_dir=tmp_path), tmp_path / "lock")
+    runner = Runner(SimpleNamespace(runs_dir=tmp_path), tmp_path / "lock")
     quick = [sys.executable, "-c", "pass"]
     jobs = [(name, quick, tmp_path / f"{name}.log") for name in ("a", "b", "c")]
 
@@ -432,23 +440,23 @@ def test_a_failing_after_job_step_does_not_stop_the_other_jobs(tmp_path, capsys)
 
 def test_the_estimate_starts_each_job_when_what_it_needs_has_ended():
     # lane 1: job 0 (0-10), then job 2, which needs job 0 (10-15); lane 2: job 1 (0-1), job 3 (1-6), then idle
-    assert study.makespan_with_needs([10, 1, 5, 5], [set(), set(), {0}, set()], 2) == 15
-    assert study.makespan_with_needs([10, 1, 5, 5], [set()] * 4, 2) == 11  # without the dependency
-    assert study.makespan_with_needs([3, 4], [set(), set()], 1) == 7
+    assert makespan_with_needs([10, 1, 5, 5], [set(), set(), {0}, set()], 2) == 15
+    assert makespan_with_needs([10, 1, 5, 5], [set()] * 4, 2) == 11  # without the dependency
+    assert makespan_with_needs([3, 4], [set(), set()], 1) == 7
 
 
 def test_a_run_finished_at_a_smaller_budget_is_not_done(tmp_path):
-    run = study.RunSpec("goal/scratch/seed=0", "target", "goal", "scratch", 0, {}, run_dir=tmp_path,
+    run = RunSpec("goal/scratch/seed=0", "target", "goal", "scratch", 0, {}, run_dir=tmp_path,
                         total_steps=150_000)
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "final.pt").write_bytes(b"")
     (tmp_path / "summary.json").write_text(json.dumps({"env_steps": 100_000}))
-    assert not study.run_done(run)  # the study extends it to its budget
+    assert not run_done(run)  # the study extends it to its budget
     (tmp_path / "summary.json").write_text(json.dumps({"env_steps": 150_000}))
-    assert study.run_done(run)
+    assert run_done(run)
     # A run its stop_at rule ended before the budget is done: a source trained until it succeeds.
     (tmp_path / "summary.json").write_text(json.dumps({"env_steps": 90_000, "stopped": {"env_step": 90_000}}))
-    assert study.run_done(run)
+    assert run_done(run)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -461,7 +469,7 @@ def test_exported_curve_gives_analyze_the_same_metrics(tmp_path):
              "return": str(rng.normal()), "length": "125", "fractional_success": str(rng.uniform()),
              "mean_fractional_success": str(rng.uniform()), "success": str(int(rng.uniform() > 0.5)),
              "wall_time": str(0.5 * k)} for k in range(160)]
-    bins = study.binned_curve(rows, 4, 250)
+    bins = binned_curve(rows, 4, 250)
     assert len(bins) == 40 and sum(b["episodes"] for b in bins) == 160
     assert all(b["env_step"] % 500 == 0 for b in bins)
     for folder, name in ((tmp_path / "full" / "c" / "seed=0", "episodes.csv"),
@@ -499,9 +507,9 @@ def write_synthetic_run(folder: Path, curve, stages=None, evaluation=None, sourc
     stages = stages if stages is not None else [0] * len(curve)
     rows = [{"env_step": 125 * (k + 1), "stage": stages[k], "fractional_success": v, "mean_fractional_success": v,
              "success": 0, "return": 0.0, "length": 125, "wall_time": k} for k, v in enumerate(curve)]
-    bins = study.binned_curve([{k: str(v) for k, v in r.items()} for r in rows], 4, 250)
+    bins = binned_curve([{k: str(v) for k, v in r.items()} for r in rows], 4, 250)
     with open(folder / "curve.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, study.CURVE_FIELDS)
+        writer = csv.DictWriter(f, CURVE_FIELDS)
         writer.writeheader()
         writer.writerows(bins)
     n_stages = max(stages) + 1
@@ -559,7 +567,7 @@ def synthetic(tmp_path_factory):
     write_synthetic_run(root / "results" / "goal" / "scratch" / "seed=3", np.ones(n // 2), None, {"in": 1, "ood": 1})
     tasks = yaml.safe_load(SMALL.read_text())["tasks"]
     tasks["goal"]["total_steps"] = 125 * n
-    return root, study.load_study(variant(root, "small_synthetic", SMALL, tasks=tasks))
+    return root, load_study(variant(root, "small_synthetic", SMALL, tasks=tasks))
 
 
 def test_report_verdicts_on_synthetic_curves(synthetic):
@@ -581,7 +589,7 @@ def test_report_verdicts_on_synthetic_curves(synthetic):
 
 
 def test_fine_tuning_figures_split_within_from_across_task_deterministically():
-    s = study.load_study(SMALL)  # 2 conditions start from each pre-training: the tie goes to `fixed`, declared first
+    s = load_study(SMALL)  # 2 conditions start from each pre-training: the tie goes to `fixed`, declared first
     assert study_report.finetune_groups(s, "size") == (["whole", "policy"], [])
     assert study_report.finetune_groups(s, "goal") == (["whole", "policy"], ["across_whole", "across_policy"])
 
@@ -609,7 +617,7 @@ def test_report_is_written_with_figures_and_rows_for_every_claim(synthetic, tmp_
 
 
 def test_report_without_results_says_not_run_yet(tmp_path):
-    s = study.load_study(SMALL)
+    s = load_study(SMALL)
     path = study_report.build_report(s, tmp_path / "nothing", tmp_path / "docs")
     text = path.read_text()
     assert "0 agree, 0 disagree, 0 inconclusive at this scale, 23 not run yet" in text
@@ -618,4 +626,4 @@ def test_report_without_results_says_not_run_yet(tmp_path):
 def test_exported_text_holds_no_path_of_this_machine(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     text = f'{{"checkpoint": "{tmp_path}/runs/study/x/seed=0/checkpoints/final.pt", "other": "/elsewhere/a"}}'
-    assert study._portable(text.encode()) == b'{"checkpoint": "runs/study/x/seed=0/checkpoints/final.pt", "other": "/elsewhere/a"}'
+    assert _portable(text.encode()) == b'{"checkpoint": "runs/study/x/seed=0/checkpoints/final.pt", "other": "/elsewhere/a"}'

@@ -1,3 +1,3 @@
-from trifinger_mj.study import main
+from trifinger_mj.study.cli import main
 
 raise SystemExit(main())

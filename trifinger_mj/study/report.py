@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from trifinger_mj import analyze, metrics
+from trifinger_mj.study.definition import strategy_of
 
 TASK_TITLES = {"size": "task 1 (random size)", "goal": "task 2 (random goal)", "mass": "task 3 (random mass, hidden)"}
 TASK_NUMBERS = {"size": 1, "goal": 2, "mass": 3}
@@ -206,8 +207,6 @@ def load_task(study, results_dir: Path, task: str) -> TaskData:
 
 
 def strategy_members(study, strategy: str, task: str) -> list[str]:
-    from trifinger_mj.study import strategy_of
-
     return [name for name, cond in study.conditions.items()
             if strategy_of(cond, study) == strategy and (cond.tasks is None or task in cond.tasks)]
 
@@ -449,8 +448,6 @@ def _ci_steps(values: list[float]) -> str:
 
 
 def condition_table(study, data: TaskData) -> list[str]:
-    from trifinger_mj.study import strategy_of
-
     lines = ["| condition | strategy | seeds | start | final | area | early | time to threshold (reached) | "
              "charged | in-distribution | out-of-distribution |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, cond in study.conditions.items():

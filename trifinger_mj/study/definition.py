@@ -1,0 +1,259 @@
+"""The study as its YAML file gives it (conf/study/NAME.yaml; TOP_KEYS lists the keys): the schema, its checks
+(load_study fails on an unknown key, task, dependency or value, naming it), and each condition's strategy."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import yaml
+
+from trifinger_mj.paths import data_dir
+
+
+TARGET_TASKS = ("size", "goal", "mass")  # the paper's tasks 1, 2, 3
+
+TOP_KEYS = {
+    "name": "the study's name (results/<name>/)",
+    "description": "one line on what the study is",
+    "seeds": "list of seeds every condition runs",
+    "population": "true: one process per condition trains all seeds (population=K); false: one run per seed",
+    "source_seed": "'same' (seed K fine-tunes from pre-training seed K) or a seed (all fine-tune from it)",
+    "launcher": "the hydra/launcher option (local, slurm, ...) or null for Hydra's sequential one",
+    "launcher_overrides": "extra hydra.launcher.* overrides",
+    "launch": "'runs' (one launcher call per run, `jobs` at a time) or 'sweeps' (one -m sweep per group)",
+    "jobs": "how many runs (and evaluations) go side by side",
+    "overrides": "overrides applied to every run, pre-training included",
+    "pretrain": "pre-training runs by name: overrides, total_steps, splits",
+    "tasks": "target tasks (size, goal, mass): overrides, total_steps, splits",
+    "conditions": "target-task conditions by name: overrides, source, switch_at, tasks",
+    "evaluation": "the final evaluation: episodes, seed",
+    "results": "the exported curves: bin_episodes, max_rows",
+    "report": "the findings report: name, baseline, window, threshold, margins",
+    "rate": "what the time estimate assumes before anything was measured",
+}
+PRETRAIN_KEYS = ("overrides", "total_steps", "splits")
+TASK_KEYS = ("overrides", "total_steps", "splits")
+CONDITION_KEYS = ("overrides", "source", "switch_at", "tasks")
+EVALUATION_KEYS = {"episodes": 100, "seed": 20000}
+RESULTS_KEYS = {"bin_episodes": 4, "max_rows": 250}
+REPORT_KEYS = {"name": None, "baseline": "scratch", "window": 20, "threshold": None, "threshold_of_baseline": 0.8,
+               "threshold_floor": 0.1, "margin": 0.1, "steps_margin": 0.1, "early_fraction": 0.3,
+               "metric": "fractional_success"}
+RATE_KEYS = {"steps_per_s": 230.0, "eval_steps_per_s": 1500.0, "population_speedup": 1.4, "startup_s": 10.0}
+
+
+class StudyError(ValueError):
+    """A study definition that cannot run; the message names what is wrong and where."""
+
+
+@dataclass
+class PartSpec:
+    """A pre-training run, a target task or a condition as the YAML gives it."""
+
+    name: str
+    overrides: list[str] = field(default_factory=list)
+    total_steps: int | None = None
+    splits: list[str] = field(default_factory=list)
+    source: str | None = None
+    switch_at: list[float] | None = None
+    tasks: list[str] | None = None
+
+
+@dataclass
+class Study:
+    name: str
+    path: Path
+    description: str
+    seeds: list[int]
+    population: bool
+    source_seed: str | int
+    launcher: str | None
+    launcher_overrides: list[str]
+    launch: str
+    jobs: int
+    overrides: list[str]
+    pretrain: dict[str, PartSpec]
+    tasks: dict[str, PartSpec]
+    conditions: dict[str, PartSpec]
+    evaluation: dict[str, Any]
+    results: dict[str, Any]
+    report: dict[str, Any]
+    rate: dict[str, float]
+
+    @property
+    def report_name(self) -> str:
+        return self.report["name"] or ("study" if self.name == "small" else f"study_{self.name}")
+
+
+def study_path(name: str) -> Path:
+    return data_dir("conf") / "study" / f"{name}.yaml"
+
+
+def fail(where: str, text: str) -> StudyError:
+    return StudyError(f"{where}: {text}")
+
+
+def _check_keys(value: Any, allowed: Iterable[str], where: str) -> dict:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise fail(where, f"must be a mapping, got {type(value).__name__} {value!r}")
+    allowed = list(allowed)
+    unknown = [k for k in value if k not in allowed]
+    if unknown:
+        raise fail(where, f"unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
+    return dict(value)
+
+
+def _string_list(value: Any, where: str) -> list[str]:
+    if value is None:
+        return []
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise fail(where, f"must be a list of override strings, got {value!r}")
+    return list(value)
+
+
+def _positive_int(value: Any, where: str, allow_none: bool = True) -> int | None:
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise fail(where, f"must be a positive integer, got {value!r}")
+    return value
+
+
+def _splits(value: Any, default: list[str], where: str) -> list[str]:
+    if value is None:
+        return list(default)
+    splits = value if isinstance(value, list) else [value]
+    bad = [s for s in splits if s not in ("in", "ood")]
+    if bad or not splits:
+        raise fail(where, f"must be a list of splits from [in, ood], got {value!r}")
+    return list(splits)
+
+
+def load_study(path: Path) -> Study:
+    """The study in `path`, checked: unknown keys, tasks, dependencies and values fail here, naming them."""
+    path = Path(path)
+    if not path.is_file():
+        known = sorted(p.stem for p in (data_dir("conf") / "study").glob("*.yaml"))
+        raise StudyError(f"{path}: no such study file (studies in conf/study/: {', '.join(known)})")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise StudyError(f"{path}: not valid YAML: {err}") from None
+    where = str(path)
+    raw = _check_keys(raw, TOP_KEYS, where)
+
+    seeds = raw.get("seeds", [0, 1, 2])
+    if (not isinstance(seeds, list) or not seeds or len(set(seeds)) != len(seeds)
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+        raise fail(f"{where}: seeds", f"must be a list of distinct integers >= 0, got {seeds!r}")
+    population = raw.get("population", False)
+    if not isinstance(population, bool):
+        raise fail(f"{where}: population", f"must be true or false, got {population!r}")
+    if population and sorted(seeds) != list(range(min(seeds), min(seeds) + len(seeds))):
+        raise fail(f"{where}: seeds", f"a population trains seeds seed..seed+K-1: {seeds} are not consecutive")
+    source_seed = raw.get("source_seed", "same")
+    if source_seed != "same" and (isinstance(source_seed, bool) or not isinstance(source_seed, int) or source_seed < 0):
+        raise fail(f"{where}: source_seed", f"must be 'same' or a seed >= 0, got {source_seed!r}")
+    launch = raw.get("launch", "runs")
+    if launch not in ("runs", "sweeps"):
+        raise fail(f"{where}: launch", f"must be 'runs' or 'sweeps', got {launch!r}")
+    launcher = raw.get("launcher", "local")
+    if launcher is not None and not isinstance(launcher, str):
+        raise fail(f"{where}: launcher", f"must be a hydra/launcher option name or null, got {launcher!r}")
+
+    def part(name: str, spec: Any, keys: tuple[str, ...], kind: str, default_splits: list[str]) -> PartSpec:
+        w = f"{where}: {kind} {name!r}"
+        spec = _check_keys(spec, keys, w)
+        result = PartSpec(name, _string_list(spec.get("overrides"), f"{w}: overrides"),
+                          _positive_int(spec.get("total_steps"), f"{w}: total_steps"),
+                          _splits(spec.get("splits"), default_splits, f"{w}: splits") if "splits" in keys else [])
+        return result
+
+    pretrain = {}
+    for name, spec in _check_keys(raw.get("pretrain"), _names(raw.get("pretrain")), f"{where}: pretrain").items():
+        pretrain[name] = part(name, spec, PRETRAIN_KEYS, "pre-training run", ["in"])
+    tasks = {}
+    raw_tasks = raw.get("tasks")
+    if not raw_tasks:
+        raise fail(where, "tasks: name at least one target task (size, goal or mass)")
+    for name, spec in _check_keys(raw_tasks, _names(raw_tasks), f"{where}: tasks").items():
+        if name not in TARGET_TASKS:
+            raise fail(f"{where}: tasks", f"unknown task {name!r}; allowed: {', '.join(TARGET_TASKS)}")
+        tasks[name] = part(name, spec, TASK_KEYS, "task", ["in", "ood"])
+    conditions = {}
+    raw_conditions = raw.get("conditions")
+    if not raw_conditions:
+        raise fail(where, "conditions: name at least one target-task condition (e.g. scratch)")
+    for name, spec in _check_keys(raw_conditions, _names(raw_conditions), f"{where}: conditions").items():
+        w = f"{where}: condition {name!r}"
+        if not re.fullmatch(r"[A-Za-z0-9_.-]+", str(name)):
+            raise fail(w, "a condition name may hold letters, digits, '_', '.' and '-' only (it names a folder)")
+        spec = _check_keys(spec, CONDITION_KEYS, w)
+        cond = PartSpec(name, _string_list(spec.get("overrides"), f"{w}: overrides"))
+        cond.source = spec.get("source")
+        if cond.source is not None and cond.source not in pretrain:
+            raise fail(w, f"source {cond.source!r} is not a pre-training run of this study "
+                           f"(pretrain: {', '.join(pretrain) or 'none'})")
+        switch_at = spec.get("switch_at")
+        if switch_at is not None:
+            if (not isinstance(switch_at, list) or not switch_at
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in switch_at)):
+                raise fail(w, f"switch_at must be a list of positive numbers (fractions of the task's budget "
+                               f"below 1, or env steps), got {switch_at!r}")
+            cond.switch_at = list(switch_at)
+        only = spec.get("tasks")
+        if only is not None:
+            if not isinstance(only, list) or not only:
+                raise fail(w, f"tasks must be a list of task names, got {only!r}")
+            missing = [t for t in only if t not in tasks]
+            if missing:
+                raise fail(w, f"tasks: {missing[0]!r} is not a task of this study ({', '.join(tasks)})")
+            cond.tasks = list(only)
+        conditions[name] = cond
+    if source_seed != "same" and any(c.source for c in conditions.values()) and not isinstance(source_seed, int):
+        raise fail(f"{where}: source_seed", "must be 'same' or a seed")
+
+    def settings(key: str, defaults: Mapping[str, Any]) -> dict[str, Any]:
+        given = _check_keys(raw.get(key), defaults, f"{where}: {key}")
+        return {**defaults, **given}
+
+    evaluation = settings("evaluation", EVALUATION_KEYS)
+    _positive_int(evaluation["episodes"], f"{where}: evaluation: episodes", allow_none=False)
+    results = settings("results", RESULTS_KEYS)
+    for key in RESULTS_KEYS:
+        _positive_int(results[key], f"{where}: results: {key}", allow_none=False)
+    report = settings("report", REPORT_KEYS)
+    if report["baseline"] not in conditions:
+        raise fail(f"{where}: report: baseline", f"{report['baseline']!r} is not a condition of this study")
+    rate = settings("rate", RATE_KEYS)
+    for key, value in rate.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
+            raise fail(f"{where}: rate: {key}", f"must be a positive number, got {value!r}")
+    jobs = _positive_int(raw.get("jobs", 2), f"{where}: jobs", allow_none=False)
+    study = Study(
+        name=str(raw.get("name") or path.stem), path=path, description=str(raw.get("description") or ""),
+        seeds=list(seeds), population=population, source_seed=source_seed, launcher=launcher,
+        launcher_overrides=_string_list(raw.get("launcher_overrides"), f"{where}: launcher_overrides"),
+        launch=launch, jobs=jobs, overrides=_string_list(raw.get("overrides"), f"{where}: overrides"),
+        pretrain=pretrain, tasks=tasks, conditions=conditions, evaluation=evaluation, results=results,
+        report=report, rate={k: float(v) for k, v in rate.items()})
+    if isinstance(source_seed, int) and pretrain and source_seed not in seeds:
+        raise fail(f"{where}: source_seed", f"seed {source_seed} is not one of the study's seeds {seeds}")
+    return study
+
+
+def _names(mapping: Any) -> list[str]:
+    return list(mapping) if isinstance(mapping, Mapping) else []
+
+
+def strategy_of(condition: PartSpec, study: Study) -> str:
+    if condition.source:
+        return "fine-tuning"
+    if condition.switch_at:
+        return f"{len(condition.switch_at) + 1}-stage curriculum"
+    return "baseline" if condition.name == study.report["baseline"] else "other"

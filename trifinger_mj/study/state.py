@@ -1,0 +1,113 @@
+"""What is on disk: how far each run and its evaluation got, what a live study process runs, the measured
+evaluation times."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from trifinger_mj.lifetime import alive
+from trifinger_mj.run_lock import holder
+from trifinger_mj.study.plan import Plan, RunSpec
+
+
+def trained_steps(run: RunSpec) -> int:
+    """The env steps of the run's last finish (0 if it has not finished)."""
+    if not (run.run_dir / "checkpoints" / "final.pt").is_file():
+        return 0
+    try:
+        return int(json.loads((run.run_dir / "summary.json").read_text()).get("env_steps", 0))
+    except (OSError, ValueError, TypeError):
+        return 0
+
+
+def run_done(run: RunSpec) -> bool:
+    """Finished at the study's budget, or before it by its stop rule (stop_at); a run finished at a smaller
+    budget is extended when the study reruns."""
+    return trained_steps(run) >= max(run.total_steps, 1) or stopped_early(run)
+
+
+def stopped_early(run: RunSpec) -> bool:
+    """Ended by its stop_at rule before its budget (summary.json's ``stopped``)."""
+    if trained_steps(run) == 0:
+        return False
+    return bool(json.loads((run.run_dir / "summary.json").read_text()).get("stopped"))
+
+
+def last_step(run: RunSpec) -> int:
+    """The env step of the last logged episode (0 if none): how far an unfinished run got."""
+    path = run.run_dir / "episodes.csv"
+    if not path.is_file():
+        return 0
+    with open(path, "rb") as f:
+        f.seek(0, os.SEEK_END)
+        f.seek(max(0, f.tell() - 400))
+        lines = f.read().decode(errors="replace").strip().splitlines()
+    try:
+        return int(lines[-1].split(",")[0])
+    except (ValueError, IndexError):
+        return 0
+
+
+def resume_step(run: RunSpec) -> int | None:
+    """The env step an unfinished run resumes from: its latest checkpoint's (0: none, it starts over), or
+    None if that checkpoint cannot be read."""
+    latest = run.run_dir / "checkpoints" / "latest.pt"
+    if not latest.is_file():
+        return 0
+    from trifinger_mj.agent.checkpoint import read_extra
+
+    try:
+        return int(read_extra(latest)["loop"]["env_steps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def run_state(run: RunSpec, running: set[str]) -> str:
+    """done, running (a process holds its lock, or this study's job trains it), interrupted (resumes from its
+    checkpoint), or left (not started)."""
+    if run_done(run):
+        return "done"
+    if run.key in running or holder(run.run_dir) is not None:
+        return "running"
+    if (run.run_dir / "checkpoints" / "latest.pt").exists() or (run.run_dir / "episodes.csv").exists():
+        return "interrupted"
+    return "left"
+
+
+def eval_state(plan: Plan, run: RunSpec) -> str:
+    """done (results.json newer than final.pt, with this study's episodes and seed), stale, left, or waiting
+    (the run has not finished)."""
+    if not run_done(run):
+        return "waiting"
+    path = run.run_dir / "eval" / "results.json"
+    if not path.is_file():
+        return "left"
+    try:
+        meta = json.loads(path.read_text()).get("meta", {})
+    except (ValueError, OSError):
+        return "stale"
+    ev = plan.study.evaluation
+    if meta.get("episodes") != ev["episodes"] or meta.get("seed") != ev["seed"]:
+        return "stale"
+    if path.stat().st_mtime < (run.run_dir / "checkpoints" / "final.pt").stat().st_mtime:
+        return "stale"
+    return "done"
+
+
+def read_state(runs_dir: Path) -> dict:
+    """What a live study process on `runs_dir` says it is running (empty if none)."""
+    path = runs_dir / ".study_state.json"
+    try:
+        state = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return state if alive(state.get("pid")) else {}
+
+
+def read_timings(runs_dir: Path) -> dict:
+    try:
+        return json.loads((runs_dir / "study_timings.json").read_text())
+    except (OSError, ValueError):
+        return {}
