@@ -18,6 +18,7 @@ from trifinger_mj.sim import (
     PHYSICS_DT,
     REST_JOINT_POSITIONS,
     TriFingerSim,
+    joint_targets,
 )
 from trifinger_mj.task import (AABB, SUCCESS_THRESHOLD, GraspReward, GraspTask, Observer, PushReward, aabb, make_task,
                                overlap, reward_from_observations)
@@ -40,6 +41,14 @@ def _as_action(action: Any) -> np.ndarray:
         raise ValueError(f"action has shape {array.shape}; expected shape {ACTION_SHAPE}, one value per joint "
                          "(3 fingers x upper, middle, lower), each in [-1, 1]")
     return array
+
+
+def _not_finite(action: np.ndarray) -> ValueError:
+    return ValueError(f"action {np.asarray(action).tolist()} is not finite (or too large to square); "
+                      "actions are 9 finite numbers, clipped to [-1, 1]")
+
+
+Step = tuple[np.ndarray, float, bool, bool, dict]  # what TriFingerEnv.step returns
 
 
 class PhysicsError(RuntimeError):
@@ -170,7 +179,7 @@ class TriFingerEnv(gym.Env):
         info = {"fractional_success": fractional, "iou": iou, "success": fractional > SUCCESS_THRESHOLD}
         return self._observer(self.sim, self.episode_seconds), info
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+    def step(self, action: np.ndarray) -> Step:
         # Exactly 9 values: numpy would broadcast a scalar or a one-element action to all joints. A type and
         # a tuple comparison on the hot path; lists, tensors and wrong shapes go through _as_action.
         if type(action) is not np.ndarray or action.shape != ACTION_SHAPE:
@@ -182,9 +191,12 @@ class TriFingerEnv(gym.Env):
         except (ValueError, TypeError):  # an array of shape (9,) that holds no numbers (dtype object)
             raise ValueError(f"action {action.tolist()!r} is not numeric; actions are 9 finite numbers") from None
         if not finite:
-            raise ValueError(f"action {np.asarray(action).tolist()} is not finite (or too large to square); "
-                             "actions are 9 finite numbers, clipped to [-1, 1]")
+            raise _not_finite(action)
         self.sim.step(action)
+        return self._after_physics()
+
+    def _after_physics(self) -> Step:
+        """The rest of `step` once the physics has run: clock, checks, success, reward, observation, info."""
         self._steps += 1
         self._check_physics()
         fractional, iou = overlap(self._block_aabb(), self._goal_aabb)
@@ -261,3 +273,50 @@ class TriFingerEnv(gym.Env):
             )
         if self.sim.block_position[2] < FLOOR_HEIGHT - 0.05:
             raise PhysicsError(f"the block fell through the floor (z = {self.sim.block_position[2]:.3f} m)")
+
+
+class EnvBatch:
+    """Several TriFingerEnvs stepped together, each as its own `step` would (tests/test_batched_env.py).
+
+    A population (training.train_population) steps its members' envs with it: the actions are checked and
+    turned into joint targets for all envs in one go, then each env runs its own physics and the rest of its
+    `step`. Each env keeps its own model (its block's size and mass change per episode), clock, reward and
+    random streams, and resets and interventions go through each env as usual.
+    """
+
+    def __init__(self, envs: Sequence[TriFingerEnv]) -> None:
+        rates = {env.sim.max_target_step for env in envs}
+        if len(rates) != 1:
+            raise ValueError(f"EnvBatch needs envs with one max_target_step (their targets are computed "
+                             f"together), got {sorted(rates, key=str)}")
+        self.envs = list(envs)
+        self._max_target_step = rates.pop()
+
+    def step(self, actions: np.ndarray, members: Sequence[int]) -> list[Step | ValueError | PhysicsError]:
+        """`self.envs[k].step(action)` for each k in `members` with its row of `actions` ([len(members), 9]).
+
+        A member whose action is not finite, or whose physics fails, gets the ValueError or PhysicsError its
+        `step` would raise in place of its result, so that the others step on; a refused action leaves its
+        env as it was.
+        """
+        envs = [self.envs[k] for k in members]
+        if type(actions) is not np.ndarray or actions.dtype.kind != "f" or actions.shape != (len(envs), *ACTION_SHAPE):
+            raise ValueError(f"actions must be a float array of shape {(len(envs), *ACTION_SHAPE)}, one row per "
+                             f"member stepped; got {type(actions).__name__} {np.shape(actions)}")
+        finite = np.isfinite(np.square(actions).sum(axis=1))  # step's check (finite squares), one row per env
+        stepping = [env for env, ok in zip(envs, finite) if ok]
+        if stepping:
+            previous = None if self._max_target_step is None else np.stack([env.sim.data.ctrl for env in stepping])
+            for env, target in zip(stepping, joint_targets(actions[finite], previous, self._max_target_step)):
+                env.sim.data.ctrl[:] = target
+                env.sim.advance()
+        results: list[Step | ValueError | PhysicsError] = []
+        for env, action, ok in zip(envs, actions, finite):
+            if not ok:
+                results.append(_not_finite(action))
+                continue
+            try:
+                results.append(env._after_physics())
+            except PhysicsError as err:
+                results.append(err)
+        return results

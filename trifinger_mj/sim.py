@@ -129,13 +129,11 @@ class TriFingerSim:
         from the previous one per env step; reset and joint-position interventions set the targets to
         the joints' positions, so the limit holds from the first step.
         """
-        ctrl = self.data.ctrl
-        if self.max_target_step is None:
-            np.multiply(action, _ACTION_SCALE, out=ctrl)
-            ctrl += _ACTION_OFFSET
-        else:
-            step = self.max_target_step
-            np.clip(normalized_to_joint_targets(action), ctrl - step, ctrl + step, out=ctrl)
+        self.data.ctrl[:] = joint_targets(action, self.data.ctrl, self.max_target_step)
+        self.advance()
+
+    def advance(self) -> None:
+        """skip_frame physics steps under the joint targets in ctrl (step, once it has written them)."""
         mujoco.mj_step(self.model, self.data, nstep=self.skip_frame)
         # mj_step computes positions before it integrates: without this, fingertips and block rotation
         # would lag the joints and block by one physics step (up to 1 cm and 0.08 in a rotation entry).
@@ -270,6 +268,14 @@ class TriFingerSim:
         self.set_friction(snapshot.block_friction, snapshot.floor_friction)
         mujoco.mj_setState(self.model, self.data, snapshot.state, _STATE_SPEC)
         mujoco.mj_forward(self.model, self.data)
+
+
+def joint_targets(actions: np.ndarray, previous: np.ndarray | None, max_target_step: float | None) -> np.ndarray:
+    """The ctrl TriFingerSim.step holds for normalized actions, one [9] or a batch [K, 9], after the targets
+    `previous` (the ctrl now, same shape): CausalWorld's map, each target moved at most max_target_step."""
+    if max_target_step is None:  # unclipped: MuJoCo clamps ctrl to ctrlrange, the same as clipping first
+        return actions * _ACTION_SCALE + _ACTION_OFFSET
+    return np.clip(normalized_to_joint_targets(actions), previous - max_target_step, previous + max_target_step)
 
 
 def normalized_to_joint_targets(action: np.ndarray) -> np.ndarray:
