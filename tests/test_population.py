@@ -15,12 +15,13 @@ import torch
 from trifinger_mj.agent import RESUME, SAC, ReplayBuffer, SACConfig, load, save
 from trifinger_mj.agent.population import Population
 from trifinger_mj.agent.replay import Batch
-from trifinger_mj.env import PhysicsError, TriFingerEnv
+from trifinger_mj.curriculum import STAGE_NAMES
+from trifinger_mj.env import EnvBatch, PhysicsError, TriFingerEnv
 from trifinger_mj.evaluation import EvalConfig
 from trifinger_mj.run_log import RunLog
 from trifinger_mj.training import EXIT_CODE_PREEMPTED, train, train_population
 
-from test_training import read_csv, tiny_config
+from test_training import read_csv, tiny_config, tiny_task
 
 CPU = SACConfig(device="cpu", hidden_sizes=(16, 16), batch_size=8, buffer_size=1000)
 
@@ -181,6 +182,29 @@ def test_population_run_writes_one_single_run_folder_per_member(tmp_path):
     assert train(tiny_config(seed=1), dirs[1])["env_steps"] == 300  # a member's folder is a single run's
 
 
+def test_a_population_trains_as_with_its_envs_stepped_one_at_a_time(tmp_path, monkeypatch):
+    """EnvBatch in the loop changes no number: every member's episodes and final weights are those of the
+    same population whose envs step one after another through TriFingerEnv.step, as before EnvBatch."""
+    sizes = dataclasses.replace(tiny_task(max_target_step=0.03), stages={s: "size_advanced" for s in STAGE_NAMES})
+    configs = member_configs((0, 1, 2), task=sizes)  # the block resized at every reset
+    train_population(configs, [tmp_path / f"batched{s}" for s in range(3)])
+
+    def one_at_a_time(self, actions, members):
+        return [self.envs[k].step(action) for k, action in zip(members, actions)]
+
+    monkeypatch.setattr(EnvBatch, "step", one_at_a_time)
+    train_population(configs, [tmp_path / f"alone{s}" for s in range(3)])
+    for s in range(3):
+        batched, alone = (read_csv(tmp_path / f"{how}{s}" / "episodes.csv") for how in ("batched", "alone"))
+        assert len(batched) == 12
+        assert [{k: v for k, v in row.items() if k != "wall_time"} for row in batched] == \
+            [{k: v for k, v in row.items() if k != "wall_time"} for row in alone]
+        weights = [torch.load(tmp_path / f"{how}{s}" / "checkpoints" / "final.pt", weights_only=True)["parts"]["actor"]
+                   for how in ("batched", "alone")]
+        for name, value in weights[0].items():
+            assert torch.equal(value, weights[1][name]), f"member {s}: actor {name}"
+
+
 def test_population_resumes_after_sigterm_without_gaps(tmp_path, monkeypatch):
     original = RunLog.progress
 
@@ -224,19 +248,20 @@ def test_a_failing_member_stops_alone_with_its_last_checkpoint(tmp_path, monkeyp
 
 
 def test_a_physics_blow_up_stops_only_its_member(tmp_path, monkeypatch):
-    original = TriFingerEnv.step
+    original = TriFingerEnv._check_physics  # what every env step runs, alone or in an EnvBatch
     calls = {"n": 0}
 
-    def step(self, action):
+    def check_physics(self):
         calls["n"] += 1
         if calls["n"] == 2 * 120 + 2:  # member 1 (of 2) at env step 121
             raise PhysicsError("simulated instability")
-        return original(self, action)
+        return original(self)
 
-    monkeypatch.setattr(TriFingerEnv, "step", step)
+    monkeypatch.setattr(TriFingerEnv, "_check_physics", check_physics)
     dirs = [tmp_path / f"seed={s}" for s in (0, 1)]
     summaries = train_population(member_configs(eval=EvalConfig(every=0, episodes=1)), dirs)
     assert summaries[0]["env_steps"] == 300 and summaries[1] is None
+    assert "physics blow-up at env step 120: simulated instability" in (dirs[1] / "train.log").read_text()
 
 
 def test_members_must_step_in_lockstep(tmp_path):

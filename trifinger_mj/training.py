@@ -40,7 +40,7 @@ from trifinger_mj.agent.population import Population
 from trifinger_mj.agent.replay import Batch, MixedReplay
 from trifinger_mj.config import TrainConfig, changed_settings, config_to_dict
 from trifinger_mj.curriculum import Curriculum
-from trifinger_mj.env import PhysicsError
+from trifinger_mj.env import EnvBatch, PhysicsError, Step
 from trifinger_mj.evaluation import GRASP_MEASURES, run_episodes, summarize
 from trifinger_mj.run_lock import RunLock
 from trifinger_mj.run_log import RunLog
@@ -259,12 +259,25 @@ class Run:
 
     def collect(self, action: np.ndarray) -> bool:
         """One env step into the replay buffer; True when the episode ended."""
+        self.check_action(action)
+        try:
+            stepped = self.env.step(action)
+        except PhysicsError as err:
+            stepped = err
+        return self.store(action, stepped)
+
+    def check_action(self, action: np.ndarray) -> None:
         if not np.isfinite(action).all():  # a diverged policy: its weights went non-finite in an update
             raise TrainingError(f"non-finite action at env step {self.progress.env_steps:,}: the policy diverged")
-        try:
-            next_obs, reward, terminated, truncated, info = self.env.step(action)
-        except PhysicsError as err:
-            raise TrainingError(f"physics blow-up at env step {self.progress.env_steps:,}: {err}") from err
+
+    def store(self, action: np.ndarray, stepped: Step | Exception) -> bool:
+        """What env.step(action) returned, or the error it raised, into the replay buffer; True when the
+        episode ended. `collect` after the stepping, which a population does for all members at once."""
+        if isinstance(stepped, PhysicsError):
+            raise TrainingError(f"physics blow-up at env step {self.progress.env_steps:,}: {stepped}") from stepped
+        if isinstance(stepped, Exception):  # EnvBatch's refusal of an action
+            raise stepped
+        next_obs, reward, terminated, truncated, info = stepped
         self.buffer.add(self.obs, action, reward, next_obs, terminated, truncated)
         self.obs = next_obs
         self.progress.env_steps += 1
@@ -597,6 +610,7 @@ def _population_loop(runs: list[Run], population: Population) -> None:
     batch_size = runs[0].config.agent.batch_size
     schedule = any(r.config.agent.lr_final is not None for r in runs)
     batch = _empty_batch(len(runs), runs[0].agent, batch_size)
+    envs = EnvBatch([run.env for run in runs])
     active = list(range(len(runs)))  # members still collecting; the others' updates are computed, unused
     preempted: list[int] = []
 
@@ -622,10 +636,15 @@ def _population_loop(runs: list[Run], population: Population) -> None:
     with stop_signals() as stop:
         while active:
             actions = population.act(np.stack([run.obs for run in runs]))
-            ended = []
             for k in list(active):
                 warmup = runs[k].warmup_action()
-                if guarded(k, lambda: runs[k].collect(actions[k] if warmup is None else warmup)):
+                if warmup is not None:
+                    actions[k] = warmup
+                guarded(k, lambda: runs[k].check_action(actions[k]))
+            stepping = list(active)
+            ended = []
+            for k, stepped in zip(stepping, envs.step(actions[stepping], stepping)):
+                if guarded(k, lambda: runs[k].store(actions[k], stepped)):
                     ended.append(k)
             # In lockstep the members earn the same updates; one still refilling its buffer holds all back.
             if active and all(runs[k].ready_to_learn() for k in active):
