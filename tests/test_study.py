@@ -76,8 +76,10 @@ def test_small_study_plan_order_dependencies_and_budgets(small_plan):
     assert sorted(pre) == [f"pretrain/{n}/seed={k}" for n in ("fixed", "grasp") for k in s.seeds]
     target = plan.phase("target")
     per_task = {t: {r.condition for r in target if r.group == t} for t in s.tasks}
-    base = {"scratch", "whole", "policy", "two_stage_early", "two_stage_middle", "two_stage_late", "three_stage"}
-    assert per_task == {"size": base, "goal": base | {"across_whole", "across_policy"}, "mass": base}
+    base = {"scratch", "whole", "policy", "three_stage"}  # and on each task the curricula its claims name
+    assert per_task == {"size": base | {"two_stage_early", "two_stage_middle", "two_stage_late"},
+                        "goal": base | {"across_whole", "across_policy", "two_stage_middle"},
+                        "mass": base | {"two_stage_400", "two_stage_early"}}
     for run in target:
         cond = s.conditions[run.condition]
         if cond.source:  # seed K fine-tunes from the pre-training run's seed K, by its folder
@@ -221,7 +223,7 @@ def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
     sizes = sum(p.stat().st_size for p in (root / "results").rglob("*") if p.is_file() and p.suffix != ".pt")
     assert sizes < 200_000
     report = (root / "docs" / "study_tiny.md").read_text()
-    assert "| 3 | 2 | Whole-model transfer gives a jump start on task 2." in report
+    assert "| 3 | 2 | 5.1.1 | Whole-model transfer gives a jump start on task 2." in report
     assert "not run yet" in report  # e.g. policy-only transfer, which the tiny study does not run
     assert list((root / "docs" / "images").glob("study_tiny_goal_*.png"))
     # the sources' lengths and evaluations, and the zero-shot level of each transferred seed
@@ -490,137 +492,10 @@ def test_exported_curve_gives_analyze_the_same_metrics(tmp_path):
     assert a["area"] == pytest.approx(b["area"], abs=0.005)  # the rolling mean inside a bin: close
 
 
-@pytest.mark.parametrize("kind, lo, hi, expected", [
-    ("better", 0.01, 0.2, "agrees"), ("better", -0.2, -0.01, "disagrees"), ("better", -0.1, 0.1, "inconclusive"),
-    ("no_gain", 0.01, 0.2, "disagrees"), ("no_gain", -0.3, 0.05, "agrees"), ("no_gain", -0.1, 0.3, "inconclusive"),
-    ("matches", -0.05, 0.05, "agrees"), ("matches", 0.12, 0.3, "disagrees"), ("matches", -0.2, 0.05, "inconclusive"),
-    ("not_worse", -0.05, 0.2, "agrees"), ("not_worse", -0.4, -0.15, "disagrees"),
-    ("not_worse", -0.2, 0.0, "inconclusive"),
-])
-def test_verdict_rules(kind, lo, hi, expected):
-    assert study_report.verdict(kind, lo, hi, 0.1) == expected
-
-
-def write_synthetic_run(folder: Path, curve, stages=None, evaluation=None, source_steps=0, switches=()):
-    """An exported run: a curve of per-episode values (125-step episodes), in bins of 4 episodes."""
-    folder.mkdir(parents=True, exist_ok=True)
-    stages = stages if stages is not None else [0] * len(curve)
-    rows = [{"env_step": 125 * (k + 1), "stage": stages[k], "fractional_success": v, "mean_fractional_success": v,
-             "success": 0, "return": 0.0, "length": 125, "wall_time": k} for k, v in enumerate(curve)]
-    bins = binned_curve([{k: str(v) for k, v in r.items()} for r in rows], 4, 250)
-    with open(folder / "curve.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, CURVE_FIELDS)
-        writer.writeheader()
-        writer.writerows(bins)
-    n_stages = max(stages) + 1
-    names = ["preliminary", "intermediate", "advanced"][-n_stages:] if n_stages > 1 else ["advanced"]
-    summary = {"env_steps": 125 * len(curve), "stage_switches": list(switches), "curriculum_stages": names,
-               "transfer": {"mode": "whole" if source_steps else "none", "source_env_steps": source_steps}}
-    (folder / "summary.json").write_text(json.dumps(summary))
-    if evaluation:
-        splits = {s: {"fractional_success_mean": v, "success_mean": 0.0} for s, v in evaluation.items()}
-        (folder / "eval").mkdir(exist_ok=True)
-        (folder / "eval" / "results.json").write_text(json.dumps({"meta": {}, "splits": splits}))
-
-
-@pytest.fixture(scope="module")
-def synthetic(tmp_path_factory):
-    """Goal-task results of the small study's conditions, with known differences: whole starts high and ends
-    higher (jump start and asymptote: agrees), policy equals scratch (no gain: agrees), across-task whole
-    equals whole (matches: agrees), the 3-stage curriculum is clearly worse than the 2-stage ones
-    (3-stage better: disagrees), across-task policy-only spreads over seeds as widely as the margin
-    (matches: inconclusive), the switch points overlap in noise. Size and mass: not run."""
-    root = tmp_path_factory.mktemp("synthetic")
-    rng = np.random.default_rng(1)
-    n = 400  # episodes: 50 k env steps
-    ramp = np.linspace(0.0, 0.6, n)
-
-    def noisy(curve, scale=0.02):
-        return np.clip(curve + rng.normal(0, scale, len(curve)), 0, 1)
-
-    runs = {
-        "scratch": lambda: noisy(ramp),
-        "policy": lambda: noisy(ramp),
-        "whole": lambda: noisy(np.linspace(0.5, 0.85, n)),
-        "across_whole": lambda: noisy(np.linspace(0.5, 0.85, n)),
-        "across_policy": lambda: noisy(ramp + offset),  # seeds far apart: no verdict either way
-        "two_stage_early": lambda: noisy(ramp + 0.05, 0.3),
-        "two_stage_middle": lambda: noisy(ramp + 0.05, 0.3),
-        "two_stage_late": lambda: noisy(ramp + 0.05, 0.3),
-        "three_stage": lambda: noisy(ramp * 0.2),
-    }
-    for seed in range(3):
-        offset = [-0.25, 0.0, 0.25][seed]
-        for name, make in runs.items():
-            curve = make()
-            stages = None
-            if name.startswith("two_stage"):
-                stages = [0 if k < 160 else 1 for k in range(n)]
-            elif name == "three_stage":
-                stages = [0 if k < 50 else 1 if k < 160 else 2 for k in range(n)]
-            ood = {"scratch": 0.4, "whole": 0.6, "policy": 0.4}.get(name, 0.4) + rng.normal(0, 0.01)
-            write_synthetic_run(root / "results" / "goal" / name / f"seed={seed}", curve, stages,
-                                {"in": ood + 0.1, "ood": ood},
-                                source_steps={"whole": 200_000, "policy": 200_000, "across_whole": 20_000,
-                                              "across_policy": 20_000}.get(name, 0))
-    # an export from before a budget change: left out of the comparisons, and named in the report
-    write_synthetic_run(root / "results" / "goal" / "scratch" / "seed=3", np.ones(n // 2), None, {"in": 1, "ood": 1})
-    tasks = yaml.safe_load(SMALL.read_text())["tasks"]
-    tasks["goal"]["total_steps"] = 125 * n
-    return root, load_study(variant(root, "small_synthetic", SMALL, tasks=tasks))
-
-
-def test_report_verdicts_on_synthetic_curves(synthetic):
-    root, s = synthetic
-    results = study_report.claim_results(s, root / "results")
-    assert [r.seed for r in study_report.load_task(s, root / "results", "goal").runs["scratch"]] == [0, 1, 2]
-    assert results["3"].verdict == "agrees"  # jump start of whole-model transfer on task 2
-    assert results["5"].verdict == "agrees"  # higher asymptote
-    assert results["7"].verdict == "agrees"  # policy-only: no gain
-    assert results["11"].verdict == "agrees"  # across-task matches within-task
-    assert results["12"].verdict == "inconclusive"  # too spread over seeds to say
-    assert results["20"].verdict == "disagrees"  # 3-stage is worse than 2-stage here
-    assert results["22"].verdict == "agrees"  # fine-tuning generalizes at least as well out of distribution
-    assert results["1"].verdict == "not run yet" and "size" not in results["1"].lines  # task 1 not run
-    noisy = study_report.load_task(s, root / "results", "goal")
-    gain = study_report.compare(noisy, "final", "two_stage_middle", "two_stage_early")
-    assert gain["lo"] < 0 < gain["hi"]  # overlapping noise: such a comparison is inconclusive
-    assert "charged" in " ".join(results["11"].lines)  # charged and uncharged for pre-training steps
-
-
 def test_fine_tuning_figures_split_within_from_across_task_deterministically():
     s = load_study(SMALL)  # 2 conditions start from each pre-training: the tie goes to `fixed`, declared first
     assert study_report.finetune_groups(s, "size") == (["whole", "policy"], [])
     assert study_report.finetune_groups(s, "goal") == (["whole", "policy"], ["across_whole", "across_policy"])
-
-
-def test_report_is_written_with_figures_and_rows_for_every_claim(synthetic, tmp_path):
-    root, s = synthetic
-    (tmp_path / "images").mkdir()
-    for stale in ("study_size_across.png", "study_paper_goal_best.png"):  # an earlier report's; another study's
-        (tmp_path / "images" / stale).write_bytes(b"png")
-    path = study_report.build_report(s, root / "results", tmp_path)
-    assert not (tmp_path / "images" / "study_size_across.png").exists()  # no longer drawn: removed
-    assert (tmp_path / "images" / "study_paper_goal_best.png").exists()  # not this report's: kept
-    text = path.read_text()
-    assert path.name == "study.md"
-    assert "Left out, trained to another budget: scratch/seed=3 (25,000 env steps)." in text
-    rows = [line for line in text.splitlines() if line.startswith("| ") and line.split("|")[1].strip().isdigit()]
-    assert len(rows) == len(study_report.CLAIMS)
-    assert sum("not run yet" in r for r in rows) == sum(c.task != "goal" for c in study_report.CLAIMS)
-    for kind in ("finetune", "across", "curriculum", "best", "evaluation"):
-        assert (tmp_path / "images" / f"study_goal_{kind}.png").is_file(), kind
-        assert f"images/study_goal_{kind}.png" in text
-    mtimes = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
-    study_report.build_report(s, root / "results", tmp_path)  # unchanged results: nothing rewritten
-    assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()} == mtimes
-
-
-def test_report_without_results_says_not_run_yet(tmp_path):
-    s = load_study(SMALL)
-    path = study_report.build_report(s, tmp_path / "nothing", tmp_path / "docs")
-    text = path.read_text()
-    assert "0 agree, 0 disagree, 0 inconclusive at this scale, 23 not run yet" in text
 
 
 def test_exported_text_holds_no_path_of_this_machine(tmp_path, monkeypatch):

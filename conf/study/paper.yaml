@@ -5,13 +5,13 @@
 #
 # Budgets (env steps; the paper gives none, docs/training.md "The paper's experiments"):
 #   pre-training  fixed push  10 x 1 M   =  10 M;  grasp 10 x 100 k = 1 M (a tenth)
-#   target tasks  23 conditions x 10 seeds = 230 runs x 3 M = 690 M
-#   training      701 M env steps; at about 40 env steps/s per one-thread CPU job (41 updates/s of the
-#                 causalworld networks, one update per env step: docs/benchmarks.md) that is 4,900 core-hours:
+#   target tasks  20 conditions x 10 seeds = 200 runs x 3 M = 600 M
+#   training      611 M env steps; at about 40 env steps/s per one-thread CPU job (41 updates/s of the
+#                 causalworld networks, one update per env step: docs/benchmarks.md) that is 4,240 core-hours:
 #                 on 64 SLURM jobs side by side (`jobs`; sweeps go to the queue side by side) 7 hours of
-#                 pre-training, then 75 of target runs, about 90 hours with evaluation (--dry-run's estimate);
+#                 pre-training, then 65 of target runs, about 80 hours with evaluation (--dry-run's estimate);
 #                 a GPU per job (agent.device=cuda, agent.cuda_graph=true) for much less
-#   evaluation    240 runs x up to 2 splits x 100 episodes x 833 steps = 40 M steps, about 3 hours on 64 jobs
+#   evaluation    210 runs x up to 2 splits x 100 episodes x 833 steps = 40 M steps, about 3 hours on 64 jobs
 #                 run locally by the study process (evaluate is not a Hydra app): give it a node, or lower
 #                 `jobs` there
 name: paper
@@ -59,15 +59,23 @@ conditions:
     overrides: [+experiment=paper/finetune, transfer=policy]
     source: grasp
     tasks: [goal]
-  two_stage_early:         # the paper's switch points, read as thousands of env steps
+  # the paper's switch points, read as thousands of env steps; each condition on the tasks its claims need
+  two_stage_400:
+    overrides: [+experiment=paper/curriculum]
+    switch_at: [400000]
+    tasks: [mass]
+  two_stage_early:
     overrides: [+experiment=paper/curriculum]
     switch_at: [800000]
+    tasks: [size, mass]
   two_stage_middle:
     overrides: [+experiment=paper/curriculum]
     switch_at: [1200000]
+    tasks: [size, goal]
   two_stage_late:
     overrides: [+experiment=paper/curriculum]
     switch_at: [1800000]
+    tasks: [size]
   three_stage:
     overrides: [+experiment=paper/curriculum, curriculum=three_stage]
     switch_at: [400000, 1200000]
@@ -81,11 +89,11 @@ report:
   name: study_paper        # docs/study_paper.md
   baseline: scratch
   window: 20
-  threshold_of_baseline: 0.8
-  threshold_floor: 0.1
-  margin: 0.1
-  steps_margin: 0.1
+  late_from: 0.7           # the endpoints as in small.yaml, the drop's span scaled with the budget
+  ttt_of_baseline: 0.8
   early_fraction: 0.3
+  drop_span: 100000
+  relative_margin: 0.2
 rate:
   steps_per_s: 40
   eval_steps_per_s: 1000

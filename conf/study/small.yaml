@@ -69,6 +69,7 @@ tasks:
   mass:                    # task 3, the mass hidden from the agent
     total_steps: 150000
 conditions:
+  # The conditions the claims name (trifinger_mj/study/claims.py), each only on the tasks whose claims need it.
   scratch:                 # the baseline (Figs 5-13)
     overrides: [+experiment=small/baseline]
   # transfer=whole / policy bring the source's replay buffer and warm the critic up first (conf/transfer/,
@@ -87,15 +88,23 @@ conditions:
     overrides: [+experiment=small/finetune, transfer=policy]
     source: grasp
     tasks: [goal]
-  two_stage_early:         # 2-stage curricula at the paper's 800 / 1200 / 1800 of 3 M (Figs 10, 12a, 13a)
+  # 2-stage curricula at the paper's 400 / 800 / 1200 / 1800 of 3 M (Figs 10, 12a, 13a)
+  two_stage_400:           # task 3's best (section 5.2: the advanced task before the first is mastered)
+    overrides: [+experiment=small/curriculum]
+    switch_at: [0.13]
+    tasks: [mass]
+  two_stage_early:         # 800: too early on task 1; the drop that the 3-stage softens on task 3
     overrides: [+experiment=small/curriculum]
     switch_at: [0.27]
-  two_stage_middle:
+    tasks: [size, mass]
+  two_stage_middle:        # 1200: task 1's best; the 2-stage curriculum the claims of task 2 name
     overrides: [+experiment=small/curriculum]
     switch_at: [0.4]
-  two_stage_late:
+    tasks: [size, goal]
+  two_stage_late:          # 1800: too late on task 1
     overrides: [+experiment=small/curriculum]
     switch_at: [0.6]
+    tasks: [size]
   three_stage:             # preliminary, intermediate, advanced at 400 and 1200 of 3 M (Figs 9, 12, 13)
     overrides: [+experiment=small/curriculum, curriculum=three_stage]
     switch_at: [0.13, 0.4]
@@ -108,12 +117,13 @@ results:
 report:
   name: study              # docs/study.md, docs/images/study_*.png
   baseline: scratch
-  window: 20               # episodes in the rolling mean
-  threshold_of_baseline: 0.8   # time to threshold: to 0.8 x the baseline's final (at least threshold_floor)
-  threshold_floor: 0.1
-  margin: 0.1              # fractional success within which "no gain", "matches", "not worse" hold
-  steps_margin: 0.1        # the same for time to threshold, as a fraction of the budget
-  early_fraction: 0.3      # "helps early": the curve's mean over the first 30 % of the budget
+  window: 20               # episodes in the rolling mean (time to threshold, recovery after a switch)
+  # The claims' endpoints, fixed before the runs (trifinger_mj/study/claims.py names each claim's):
+  late_from: 0.7           # late: the training curve's mean over the last 30 % of the budget, after every switch
+  ttt_of_baseline: 0.8     # time to threshold: to 0.8 x the baseline's mean late level, from the first target-task step
+  early_fraction: 0.3      # early evaluations: the evaluations during training in the first 30 % of the budget
+  drop_span: 5000          # drop at a switch: the curve's mean over 5 k env steps before it minus the 5 k after
+  relative_margin: 0.2     # "no gain", "matches", "not worse", "no drop": within 20 % of the reference's mean
 rate:                      # assumed until runs of this study have measured it
   steps_per_s: 215          # a one-thread single run beside another job (3 x 100/s in a population, / 1.4)
   eval_steps_per_s: 1000

@@ -39,9 +39,10 @@ TASK_KEYS = ("overrides", "total_steps", "splits")
 CONDITION_KEYS = ("overrides", "source", "switch_at", "tasks")
 EVALUATION_KEYS = {"episodes": 100, "seed": 20000}
 RESULTS_KEYS = {"bin_episodes": 4, "max_rows": 250}
-REPORT_KEYS = {"name": None, "baseline": "scratch", "window": 20, "threshold": None, "threshold_of_baseline": 0.8,
-               "threshold_floor": 0.1, "margin": 0.1, "steps_margin": 0.1, "early_fraction": 0.3,
-               "metric": "fractional_success"}
+# The claims' endpoints (trifinger_mj/study/claims.py), fixed in the study file before any run.
+REPORT_KEYS = {"name": None, "baseline": "scratch", "window": 20, "late_from": 0.7, "ttt_of_baseline": 0.8,
+               "early_fraction": 0.3, "drop_span": 5000, "relative_margin": 0.2, "metric": "fractional_success"}
+REPORT_FRACTIONS = ("late_from", "ttt_of_baseline", "early_fraction", "relative_margin")  # each in (0, 1]
 RATE_KEYS = {"steps_per_s": 230.0, "eval_steps_per_s": 1500.0, "population_speedup": 1.4, "startup_s": 10.0}
 
 
@@ -230,6 +231,22 @@ def load_study(path: Path) -> Study:
     report = settings("report", REPORT_KEYS)
     if report["baseline"] not in conditions:
         raise fail(f"{where}: report: baseline", f"{report['baseline']!r} is not a condition of this study")
+    for key in REPORT_FRACTIONS:
+        value = report[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
+            raise fail(f"{where}: report: {key}", f"must be a number in (0, 1], got {value!r}")
+    for key in ("window", "drop_span"):
+        _positive_int(report[key], f"{where}: report: {key}", allow_none=False)
+    for task, tspec in tasks.items():  # the late window must find every condition on its target task
+        for cond in conditions.values():
+            if cond.tasks is not None and task not in cond.tasks:
+                continue
+            last = max(cond.switch_at or [0])
+            fraction = last if last < 1 or not tspec.total_steps else last / tspec.total_steps
+            if fraction >= report["late_from"]:
+                raise fail(f"{where}: report: late_from", f"{report['late_from']:g} of the budget is not after "
+                                                          f"condition {cond.name!r}'s switch at {last:g} on task "
+                                                          f"{task!r}: the late window must follow every switch")
     rate = settings("rate", RATE_KEYS)
     for key, value in rate.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:

@@ -1,15 +1,8 @@
 """The findings report of a study (`python -m trifinger_mj.study`): each of the paper's claims beside our
-measurement, with 95 % bootstrap intervals and a verdict by a stated rule, and figures laid out like the
-paper's. Built from the exported results alone (results/<study>/<group>/<condition>/seed=K/), so that a fresh
-clone without runs/ rebuilds it (`--report-only`).
-
-Per seed, on the training curve (last-step fractional success per episode, smoothed by a rolling mean of
-`window` episodes; trifinger_mj.analyze.per_seed_metrics): start (the first window of the target task's
-episodes), final (the last window), area (the curve's mean over the run), early (its mean over the first
-`early_fraction` of the budget), time to threshold (env steps until the target task's curve first reaches the
-threshold; a run that never does counts with its length), and the final evaluation's in- and out-of-
-distribution fractional success. Differences between two conditions are bootstrapped with both groups
-resampled (trifinger_mj.metrics.bootstrap_compare).
+measurement, judged on the one endpoint the claim fixed before the runs (trifinger_mj/study/claims.py), with
+t intervals, p and the smallest effect the design could detect, and figures laid out like the paper's. Built
+from the exported results alone (results/<study>/<group>/<condition>/seed=K/), so that a fresh clone without
+runs/ rebuilds it (`--report-only`).
 """
 
 from __future__ import annotations
@@ -17,150 +10,23 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from trifinger_mj import analyze, metrics
+from trifinger_mj import analyze, stats
+from trifinger_mj.study import claims
 from trifinger_mj.study.definition import strategy_of
 
 TASK_TITLES = {"size": "task 1 (random size)", "goal": "task 2 (random goal)", "mass": "task 3 (random mass, hidden)"}
 TASK_NUMBERS = {"size": 1, "goal": 2, "mass": 3}
-METRIC_LABELS = {"start": "start", "final": "final (asymptote)", "area": "area (mean over the run)",
-                 "early": "early area", "early_eval": "early evaluations on the target task",
-                 "ttt": "time to threshold", "ttt_charged": "time to threshold, charged",
-                 "in": "in-distribution evaluation", "ood": "out-of-distribution evaluation"}
-LOWER_IS_BETTER = ("ttt", "ttt_charged")
-STRATEGIES = ("fine-tuning", "2-stage curriculum", "3-stage curriculum")
-
-# Verdict rules: the gain is "a minus b" where higher is better (b minus a for time to threshold), and
-# [lo, hi] its 95 % bootstrap interval; m is the margin of the metric (report.margin in fractional success,
-# report.steps_margin of the budget for time to threshold).
-RULES = {
-    "better": "a is better than b: agrees if the interval of the gain lies above 0, disagrees if below 0, "
-              "else inconclusive",
-    "no_gain": "a brings no gain over b: disagrees if the interval of the gain lies above 0 (a significant gain), "
-               "agrees if it lies below +m (any gain is smaller than the margin), else inconclusive",
-    "matches": "a matches b: agrees if the interval of the difference lies within (-m, +m), disagrees if it lies "
-               "beyond +m or below -m, else inconclusive",
-    "not_worse": "a is at least as good as b: agrees if the interval of the gain lies above -m, disagrees if it "
-                 "lies below -m, else inconclusive",
-}
-
-
-@dataclass
-class Claim:
-    number: str
-    task: str
-    text: str  # the paper's claim in one sentence
-    kind: str  # a key of RULES
-    comparisons: list[tuple[str, str, str]]  # (metric, a, b); a or b "best:<strategy>"
-    context: list[tuple[str, str, str]] = field(default_factory=list)  # shown, not judged
-    note: str = ""
-
-
-CLAIMS = [
-    Claim("1", "size", "Whole-model transfer from the fixed push gives a jump start on task 1.", "better",
-          [("start", "whole", "baseline")]),
-    Claim("2", "size", "Whole-model transfer converges faster than learning from scratch on task 1.", "better",
-          [("ttt", "whole", "baseline")], [("ttt_charged", "whole", "baseline"), ("area", "whole", "baseline")]),
-    Claim("3", "goal", "Whole-model transfer gives a jump start on task 2.", "better",
-          [("start", "whole", "baseline")]),
-    Claim("4", "goal", "Whole-model transfer converges faster than learning from scratch on task 2.", "better",
-          [("ttt", "whole", "baseline")], [("ttt_charged", "whole", "baseline"), ("area", "whole", "baseline")]),
-    Claim("5", "goal", "Whole-model transfer reaches a higher asymptote than learning from scratch on task 2.",
-          "better", [("final", "whole", "baseline")]),
-    Claim("6", "size", "Policy-only transfer brings no significant gain on task 1 (start, speed, asymptote).",
-          "no_gain", [("start", "policy", "baseline"), ("ttt", "policy", "baseline"), ("final", "policy", "baseline")]),
-    Claim("7", "goal", "Policy-only transfer brings no significant gain on task 2 (start, speed, asymptote).",
-          "no_gain", [("start", "policy", "baseline"), ("ttt", "policy", "baseline"), ("final", "policy", "baseline")]),
-    Claim("8", "mass", "On task 3 (mass hidden) policy-only transfer does better than whole-model transfer.",
-          "better", [("area", "policy", "whole")], [("final", "policy", "whole")]),
-    Claim("9", "mass", "On task 3 whole-model transfer gives a jump start ...", "better",
-          [("start", "whole", "baseline")]),
-    Claim("10", "mass", "... then oscillates and ends below the baseline.", "better",
-          [("final", "baseline", "whole")]),
-    Claim("11", "goal", "Across-task whole-model fine-tuning (grasp pre-training, a tenth of the steps) matches "
-          "within-task whole-model fine-tuning on task 2.", "matches", [("final", "across_whole", "whole")],
-          [("area", "across_whole", "whole"), ("ttt", "across_whole", "whole"),
-           ("ttt_charged", "across_whole", "whole")]),
-    Claim("12", "goal", "Across-task policy-only fine-tuning matches within-task policy-only fine-tuning on task 2.",
-          "matches", [("final", "across_policy", "policy")],
-          [("area", "across_policy", "policy"), ("ttt", "across_policy", "policy"),
-           ("ttt_charged", "across_policy", "policy")]),
-    Claim("13", "size", "The 3-stage curriculum helps early on task 1 ...", "better",
-          [("early", "three_stage", "baseline")], [("early_eval", "three_stage", "baseline")],
-          note="a curriculum's early curve is its easier first stage, as in the paper's figures"),
-    Claim("14", "size", "... but not in time to threshold ...", "no_gain", [("ttt", "three_stage", "baseline")]),
-    Claim("15", "size", "... nor in asymptotic performance.", "no_gain", [("final", "three_stage", "baseline")]),
-    Claim("16", "size", "The middle switch point of the 2-stage curriculum beats the early and the late one on task 1 "
-          "(time to threshold and asymptote).", "better",
-          [("ttt", "two_stage_middle", "two_stage_early"), ("final", "two_stage_middle", "two_stage_early"),
-           ("ttt", "two_stage_middle", "two_stage_late"), ("final", "two_stage_middle", "two_stage_late")]),
-    Claim("17", "size", "The 2-stage curriculum is the best strategy on task 1.", "better",
-          [("area", "best:2-stage curriculum", "best:fine-tuning"),
-           ("area", "best:2-stage curriculum", "best:3-stage curriculum"),
-           ("area", "best:2-stage curriculum", "baseline")]),
-    Claim("18", "mass", "The 2-stage curriculum is the best strategy on task 3.", "better",
-          [("area", "best:2-stage curriculum", "best:fine-tuning"),
-           ("area", "best:2-stage curriculum", "best:3-stage curriculum"),
-           ("area", "best:2-stage curriculum", "baseline")]),
-    Claim("19", "goal", "Fine-tuning is the best strategy on task 2.", "better",
-          [("area", "best:fine-tuning", "best:2-stage curriculum"),
-           ("area", "best:fine-tuning", "best:3-stage curriculum"), ("area", "best:fine-tuning", "baseline")]),
-    Claim("20", "goal", "The 3-stage curriculum does better than the 2-stage one on task 2.", "better",
-          [("area", "three_stage", "best:2-stage curriculum")]),
-    Claim("21", "size", "Each strategy's best condition generalizes at least as well as the baseline out of "
-          "distribution on task 1.", "not_worse",
-          [("ood", "best:fine-tuning", "baseline"), ("ood", "best:2-stage curriculum", "baseline"),
-           ("ood", "best:3-stage curriculum", "baseline")], [("in", "best:fine-tuning", "baseline")]),
-    Claim("22", "goal", "Fine-tuning generalizes at least as well as the baseline out of distribution on task 2 (the "
-          "paper leaves curricula out there).", "not_worse", [("ood", "best:fine-tuning", "baseline")],
-          [("ood", "best:2-stage curriculum", "baseline"), ("ood", "best:3-stage curriculum", "baseline")]),
-    Claim("23", "mass", "Each strategy's best condition generalizes at least as well as the baseline out of "
-          "distribution on task 3.", "not_worse",
-          [("ood", "best:fine-tuning", "baseline"), ("ood", "best:2-stage curriculum", "baseline"),
-           ("ood", "best:3-stage curriculum", "baseline")], [("in", "best:fine-tuning", "baseline")]),
-]
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Per-seed metrics
 
 
 @dataclass
 class TaskData:
     task: str
     runs: dict[str, list[analyze.Run]]  # condition -> runs (exported)
-    seeds: dict[str, list[dict[str, float]]]  # condition -> per-seed metrics
-    threshold: float | None
-    budget: float  # the baseline's (or the longest) run length in env steps
-    threshold_rule: str
+    endpoints: claims.Endpoints
     other_budget: list[str] = field(default_factory=list)  # exported runs of another budget, left out
-
-
-def per_seed(run: analyze.Run, window: int, threshold: float | None, early_fraction: float) -> dict[str, float]:
-    length = float(run.summary.get("env_steps") or run.steps[-1])
-    out: dict[str, float] = {"length": length}
-    if threshold is not None:
-        plain = analyze.per_seed_metrics(run, window, threshold, count_source_steps=False)
-        charged = analyze.per_seed_metrics(run, window, threshold, count_source_steps=True)
-        out["start"], out["final"], out["area"] = plain["start"], plain["final"], plain["area"]
-        out["ttt"] = plain["length"] if plain["time_to_threshold"] is None else plain["time_to_threshold"]
-        out["ttt_charged"] = charged["length"] if charged["time_to_threshold"] is None else charged["time_to_threshold"]
-        out["reached"] = float(plain["time_to_threshold"] is not None)
-    else:
-        basic = analyze.per_seed_metrics(run, window, 2.0, count_source_steps=False)  # never reached
-        out["start"], out["final"], out["area"] = basic["start"], basic["final"], basic["area"]
-    out["early"] = metrics.area_under_curve(run.steps, run.values, window, horizon=early_fraction * length)
-    early_evals = [value for step, value in run.eval_curve if step <= early_fraction * length]
-    if early_evals:  # the evaluations during training, always on the target task
-        out["early_eval"] = float(np.mean(early_evals))
-    out["source_steps"] = float(run.source_steps)
-    for split in ("in", "ood"):
-        if split in run.evaluation:
-            out[split] = float(run.evaluation[split]["fractional_success_mean"])
-    return out
 
 
 def load_task(study, results_dir: Path, task: str) -> TaskData:
@@ -171,7 +37,8 @@ def load_task(study, results_dir: Path, task: str) -> TaskData:
     wanted = study.tasks[task].total_steps
     if folder.is_dir():
         for run in analyze.find_runs([folder], settings["metric"]):
-            if run.condition not in study.conditions:
+            cond = study.conditions.get(run.condition)
+            if cond is None or (cond.tasks is not None and task not in cond.tasks):
                 continue
             if wanted and run.summary.get("env_steps") != wanted:  # an export from before a budget change
                 steps = run.summary.get("env_steps")
@@ -181,171 +48,15 @@ def load_task(study, results_dir: Path, task: str) -> TaskData:
             runs.setdefault(run.condition, []).append(run)
     for group in runs.values():
         group.sort(key=lambda r: r.seed)
-    window, early = int(settings["window"]), float(settings["early_fraction"])
-    baseline = settings["baseline"]
-    lengths = [float(r.summary.get("env_steps") or r.steps[-1]) for r in runs.get(baseline, [])] or \
-              [float(r.summary.get("env_steps") or r.steps[-1]) for g in runs.values() for r in g] or [0.0]
-    budget = max(lengths)
-    threshold, rule = None, "not set: the baseline has not run yet"
-    given = settings.get("threshold")
-    if isinstance(given, dict):
-        given = given.get(task)
-    if given is not None:
-        threshold, rule = float(given), f"{float(given):g} (set in the study)"
-    elif baseline in runs:
-        finals = [analyze.per_seed_metrics(r, window, 2.0, False)["final"] for r in runs[baseline]]
-        level = float(settings["threshold_of_baseline"]) * float(np.mean(finals))
-        threshold = max(float(settings["threshold_floor"]), level)
-        rule = (f"{threshold:.3f}: {settings['threshold_of_baseline']:g} x the baseline's mean final "
-                f"{np.mean(finals):.3f}, at least {settings['threshold_floor']:g}")
-    seeds = {c: [per_seed(r, window, threshold, early) for r in group] for c, group in runs.items()}
-    return TaskData(task, runs, seeds, threshold, budget, rule, sorted(other_budget))
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Comparisons and verdicts
+    lengths = [float(r.summary.get("env_steps") or r.steps[-1]) for g in runs.values() for r in g] or [0.0]
+    budget = float(wanted or max(lengths))
+    endpoints = claims.task_endpoints(task, runs, settings, budget, settings["baseline"])
+    return TaskData(task, runs, endpoints, sorted(other_budget))
 
 
 def strategy_members(study, strategy: str, task: str) -> list[str]:
     return [name for name, cond in study.conditions.items()
             if strategy_of(cond, study) == strategy and (cond.tasks is None or task in cond.tasks)]
-
-
-def best_of(study, data: TaskData, strategy: str) -> str | None:
-    """The strategy's condition with the highest mean area on this task (None if none has results)."""
-    candidates = [c for c in strategy_members(study, strategy, data.task) if data.seeds.get(c)]
-    if not candidates:
-        return None
-    return max(candidates, key=lambda c: np.mean([m["area"] for m in data.seeds[c]]))
-
-
-def resolve(study, data: TaskData, name: str) -> tuple[str | None, str]:
-    """A claim's condition reference as (condition or None, why it is missing)."""
-    if name == "baseline":
-        name = study.report["baseline"]
-    if name.startswith("best:"):
-        strategy = name[5:]
-        if not strategy_members(study, strategy, data.task):
-            return None, f"no {strategy} condition in this study"
-        best = best_of(study, data, strategy)
-        return best, f"no {strategy} condition has run yet"
-    if name not in study.conditions or (study.conditions[name].tasks is not None
-                                        and data.task not in study.conditions[name].tasks):
-        return None, f"{name} is not a condition of this study on {data.task}"
-    return (name if data.seeds.get(name) else None), f"{name} has not run yet"
-
-
-def compare(data: TaskData, metric: str, a: str, b: str) -> dict[str, Any] | None:
-    """The gain of a over b in `metric` (positive: a is better), with its bootstrap CI; None if a metric is missing."""
-    va = [m[metric] for m in data.seeds[a] if metric in m]
-    vb = [m[metric] for m in data.seeds[b] if metric in m]
-    if not va or not vb:
-        return None
-    if metric in LOWER_IS_BETTER:
-        gain, lo, hi = metrics.bootstrap_compare(vb, va)
-    else:
-        gain, lo, hi = metrics.bootstrap_compare(va, vb)
-    reached = {c: int(sum(m.get("reached", 0) for m in data.seeds[c])) for c in (a, b)}
-    return {"metric": metric, "a": a, "b": b, "gain": gain, "lo": lo, "hi": hi, "a_mean": float(np.mean(va)),
-            "b_mean": float(np.mean(vb)), "n_a": len(va), "n_b": len(vb), "reached": reached}
-
-
-def margin_of(study, data: TaskData, metric: str) -> float:
-    if metric in LOWER_IS_BETTER:
-        return float(study.report["steps_margin"]) * data.budget
-    return float(study.report["margin"])
-
-
-def verdict(kind: str, lo: float, hi: float, m: float) -> str:
-    if any(math.isnan(v) for v in (lo, hi)):
-        return "inconclusive"
-    if kind == "better":
-        return "agrees" if lo > 0 else "disagrees" if hi < 0 else "inconclusive"
-    if kind == "no_gain":
-        return "disagrees" if lo > 0 else "agrees" if hi < m else "inconclusive"
-    if kind == "matches":
-        return "agrees" if -m < lo and hi < m else "disagrees" if lo >= m or hi <= -m else "inconclusive"
-    if kind == "not_worse":
-        return "agrees" if lo > -m else "disagrees" if hi < -m else "inconclusive"
-    raise ValueError(f"unknown claim kind {kind!r}")
-
-
-def combine(verdicts: list[str]) -> str:
-    """One verdict for a claim judged on several comparisons: all agree -> agrees; any disagrees -> disagrees."""
-    if verdicts and all(v == "agrees" for v in verdicts):
-        return "agrees"
-    return "disagrees" if "disagrees" in verdicts else "inconclusive"
-
-
-def steps_text(value: float, signed: bool = False) -> str:
-    """Env steps, in thousands from 10,000 on: 84 k, 4.2 k, 150."""
-    sign = "+" if signed else ""
-    if abs(value) >= 9999.5:
-        return f"{value / 1000:{sign}.0f} k"
-    if abs(value) >= 999.5:
-        return f"{value / 1000:{sign}.1f} k"
-    return f"{value:{sign}.0f}"
-
-
-def _fmt(metric: str, value: float, signed: bool = False) -> str:
-    if metric in LOWER_IS_BETTER:
-        return steps_text(value, signed)
-    return f"{value:+.3f}" if signed else f"{value:.3f}"
-
-
-def describe(study, data: TaskData, c: dict[str, Any], judged: str | None) -> str:
-    metric = c["metric"]
-    label = METRIC_LABELS[metric]
-    if metric in LOWER_IS_BETTER:
-        label += f" {data.threshold:.2f}"
-    lower = " (steps saved)" if metric in LOWER_IS_BETTER else ""
-
-    def side(name: str, mean: float, n: int) -> str:
-        bound = ""
-        if metric in LOWER_IS_BETTER and c["reached"][name] < n:
-            bound = f" (>=; {c['reached'][name]}/{n} reached)"
-        return f"{name} {_fmt(metric, mean)}{bound}"
-
-    text = (f"{label}: {side(c['a'], c['a_mean'], c['n_a'])} vs {side(c['b'], c['b_mean'], c['n_b'])}; gain{lower} "
-            f"{_fmt(metric, c['gain'], True)} [{_fmt(metric, c['lo'], True)}, {_fmt(metric, c['hi'], True)}]"
-            f" (n = {c['n_a']}, {c['n_b']})")
-    return text + (f": {judged}" if judged else "")
-
-
-@dataclass
-class ClaimResult:
-    claim: Claim
-    verdict: str  # agrees / disagrees / inconclusive / not run yet
-    lines: list[str]
-    missing: str = ""
-
-
-def judge(study, tasks: dict[str, TaskData], claim: Claim) -> ClaimResult:
-    if claim.task not in study.tasks:
-        return ClaimResult(claim, "not run yet", [], f"task {claim.task} is not in this study")
-    data = tasks[claim.task]
-    if data.threshold is None and any(m in LOWER_IS_BETTER for m, _, _ in claim.comparisons):
-        return ClaimResult(claim, "not run yet", [], f"{study.report['baseline']} has not run yet (the threshold "
-                                                     "is relative to it)")
-    verdicts, lines = [], []
-    for metric, a_ref, b_ref in claim.comparisons:
-        (a, why_a), (b, why_b) = resolve(study, data, a_ref), resolve(study, data, b_ref)
-        if a is None or b is None:
-            return ClaimResult(claim, "not run yet", [], why_a if a is None else why_b)
-        result = compare(data, metric, a, b)
-        if result is None:
-            what = "evaluated" if metric in ("in", "ood") else "measured"
-            return ClaimResult(claim, "not run yet", [], f"{metric} not {what} yet for {a} or {b}")
-        v = verdict(claim.kind, result["lo"], result["hi"], margin_of(study, data, metric))
-        verdicts.append(v)
-        lines.append(describe(study, data, result, v if len(claim.comparisons) > 1 else None))
-    for metric, a_ref, b_ref in claim.context:
-        (a, _), (b, _) = resolve(study, data, a_ref), resolve(study, data, b_ref)
-        if a is not None and b is not None and (data.threshold is not None or metric not in LOWER_IS_BETTER):
-            result = compare(data, metric, a, b)
-            if result is not None:
-                lines.append("(" + describe(study, data, result, None) + ")")
-    return ClaimResult(claim, combine(verdicts), lines)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -400,15 +111,15 @@ def figures(study, tasks: dict[str, TaskData], docs_dir: Path) -> dict[str, list
                      *strategy_members(study, "3-stage curriculum", task)]
         curves([baseline, *curricula], "curriculum", f"{TASK_TITLES[task]}: curricula, dashed lines at the switches "
                                                      "(Figs 9, 10, 12a, 13a)")
-        bests = [best_of(study, data, s) for s in STRATEGIES]
-        curves([baseline, *bests], "best", f"{TASK_TITLES[task]}: the best condition of each strategy "
-                                           "(Figs 11, 12b, 13b)")
+        bests = [n for n in claims.NAMED_BEST.get(task, {}).values() if n in study.conditions]
+        curves([baseline, *bests], "best", f"{TASK_TITLES[task]}: the condition the paper names best in each "
+                                           "strategy (Figs 11, 12b, 13b)")
         evaluated = [r for n in dict.fromkeys([baseline, *bests]) if n for r in data.runs.get(n, []) if r.evaluation]
         if evaluated:
             path = images / f"{prefix}_{task}_evaluation.png"
             if _write_png(lambda p: analyze.plot_evaluation(evaluated, p), path):
                 drawn.append((f"{TASK_TITLES[task]}: in- and out-of-distribution fractional success of the final "
-                              "agents, each strategy's best condition (the paper's evaluation figure)",
+                              "agents, the paper's best condition of each strategy (its evaluation figure)",
                               f"images/{path.name}"))
         out[task] = drawn
     # figures of an earlier report that this one no longer draws would otherwise linger beside it
@@ -435,40 +146,134 @@ def finetune_groups(study, task: str) -> tuple[list[str], list[str]]:
 # The document
 
 
-def _ci(values: list[float], digits: int = 3) -> str:
-    mean, lo, hi = metrics.bootstrap_ci(values)
-    if math.isnan(mean):
+def steps_text(value: float, signed: bool = False) -> str:
+    """Env steps, in thousands from 10,000 on: 84 k, 4.2 k, 150."""
+    sign = "+" if signed else ""
+    if abs(value) >= 9999.5:
+        return f"{value / 1000:{sign}.0f} k"
+    if abs(value) >= 999.5:
+        return f"{value / 1000:{sign}.1f} k"
+    return f"{value:{sign}.0f}"
+
+
+def _value(endpoint: str, value: float, signed: bool = False) -> str:
+    if math.isnan(value):
         return "-"
-    return f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    if endpoint == "ttt":
+        return steps_text(value, signed)
+    return f"{value:+.3f}" if signed else f"{value:.3f}"
 
 
-def _ci_steps(values: list[float]) -> str:
-    mean, lo, hi = metrics.bootstrap_ci(values)
-    return "-" if math.isnan(mean) else f"{steps_text(mean)} [{steps_text(lo)}, {steps_text(hi)}]"
+def _mean_ci(values: list[float], endpoint: str = "late") -> str:
+    """mean [95 % t interval of the mean]; one value: the value alone."""
+    if not values:
+        return "-"
+    result = stats.one_sample(values)
+    if math.isnan(result.low):
+        return _value(endpoint, result.effect)
+    return f"{_value(endpoint, result.effect)} [{_value(endpoint, result.low)}, {_value(endpoint, result.high)}]"
+
+
+def _p(p: float) -> str:
+    return "-" if math.isnan(p) else "< 0.001" if p < 0.001 else f"{p:.3f}"
+
+
+def result_text(result: claims.Result) -> tuple[str, str, str, str]:
+    """(compared, effect, test, detectable) cells of a comparison."""
+    c, e = result.comparison, result.endpoint
+    label = claims.ENDPOINT_LABELS[e]
+    if result.b is None:
+        compared = f"{label}: {result.a} {_value(e, c.mean_a)} (n = {c.n_a}; level before {result.reference:.3f})"
+    else:
+        reached = f" (reached {result.reached[result.a]}, {result.reached[result.b]})" if result.reached else ""
+        compared = (f"{label}: {result.a} {_value(e, c.mean_a if e not in claims.LOWER_IS_BETTER else c.mean_b)} vs "
+                    f"{result.b} {_value(e, c.mean_b if e not in claims.LOWER_IS_BETTER else c.mean_a)}"
+                    f"{reached} (n = {c.n_a}, {c.n_b})")
+    relative = "" if not result.reference or math.isnan(c.effect) else f" ({100 * c.effect / result.reference:+.0f} %)"
+    interval = "" if math.isnan(c.low) else f" [{_value(e, c.low, True)}, {_value(e, c.high, True)}]"
+    effect = f"{_value(e, c.effect, True)}{interval}{relative}; m = {_value(e, result.margin)}"
+    return compared, effect, f"{c.test}, p {_p(c.p)}", _value(e, c.detectable)
+
+
+def claim_rows(results: list[claims.Judged]) -> list[str]:
+    lines = ["| # | task | paper | the paper's claim | endpoint: a vs b (means) | gain of a [95 % CI] (of b's mean); "
+             "margin | test, p | detectable | verdict | secondary, not judged |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        claim = r.claim.text + (f" *({r.claim.note})*" if r.claim.note else "")
+        head = f"| {r.claim.number} | {TASK_NUMBERS[r.claim.task]} | {r.claim.section} | {claim} | "
+        if r.result is None:
+            lines.append(head + f"not run yet: {r.missing} | | | | **not run yet** | |")
+            continue
+        compared, effect, test, detectable = result_text(r.result)
+        detect = detectable if r.verdict == "inconclusive" else ""
+        secondary = "<br>".join(f"{result_text(s)[0]}: {result_text(s)[1].split(';')[0]}" for s in r.secondary)
+        lines.append(head + f"{compared} | {effect} | {test} | {detect} | **{r.verdict}** "
+                            f"({r.claim.kind.replace('_', ' ')}) | {secondary} |")
+    return lines
 
 
 def condition_table(study, data: TaskData) -> list[str]:
-    lines = ["| condition | strategy | seeds | start | final | area | early | time to threshold (reached) | "
-             "charged | in-distribution | out-of-distribution |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    endpoints = ("jump", "late", "ttt", "early_eval", "in", "ood")
+    lines = ["| condition | strategy | seeds | " + " | ".join(claims.ENDPOINT_LABELS[e] for e in endpoints) + " |",
+             "|---|---|---|" + "---|" * len(endpoints)]
     for name, cond in study.conditions.items():
         if cond.tasks is not None and data.task not in cond.tasks:
             continue
-        seeds = data.seeds.get(name)
+        seeds = data.endpoints.values.get(name)
         if not seeds:
-            lines.append(f"| {name} | {strategy_of(cond, study)} | 0 | not run yet |  |  |  |  |  |  |  |")
+            lines.append(f"| {name} | {strategy_of(cond, study)} | 0 | not run yet |" + " |" * (len(endpoints) - 1))
             continue
-
-        def col(key: str) -> list[float]:
-            return [m[key] for m in seeds if key in m]
-
-        reached = int(sum(m.get("reached", 0) for m in seeds))
-        bound = "" if reached == len(seeds) else ">= "
-        ttt = "-" if data.threshold is None else f"{bound}{_ci_steps(col('ttt'))} ({reached}/{len(seeds)})"
-        charged = "-" if data.threshold is None or not cond.source else _ci_steps(col("ttt_charged"))
-        lines.append(f"| {name} | {strategy_of(cond, study)} | {len(seeds)} | {_ci(col('start'))} | "
-                     f"{_ci(col('final'))} | {_ci(col('area'))} | {_ci(col('early'))} | {ttt} | {charged} | "
-                     f"{_ci(col('in'))} | {_ci(col('ood'))} |")
+        cells = []
+        for e in endpoints:
+            cell = _mean_ci(list(data.endpoints.of(name, e).values()), e)
+            if e == "ttt" and name in data.endpoints.reached:
+                hits = data.endpoints.reached[name]
+                cell += f" ({sum(hits.values())}/{len(hits)} reached)"
+            cells.append(cell)
+        lines.append(f"| {name} | {strategy_of(cond, study)} | {len(seeds)} | " + " | ".join(cells) + " |")
     return lines
+
+
+def switch_table(study, data: TaskData) -> list[str]:
+    """Each curriculum's switches: the stage's level when it switched, the drop after it and its recovery."""
+    rows = []
+    for name, per_seed in data.endpoints.switches.items():
+        if not per_seed:
+            continue
+        for k in range(max(len(v) for v in per_seed.values())):
+            at = [v[k] for v in per_seed.values() if len(v) > k]
+            recovered = [row["recovery"] for row in at if row["recovery"] is not None]
+            evaluated = [row["eval_before"] for row in at if row["eval_before"] is not None]
+            rows.append(f"| {name} | {k + 1} | {steps_text(float(np.median([row['switch'] for row in at])))} | "
+                        f"{_mean_ci([row['before'] for row in at])} | {_mean_ci(evaluated)} | "
+                        f"{_mean_ci([row['after'] for row in at])} | {_mean_ci([row['drop'] for row in at])} | "
+                        + (f"{steps_text(float(np.median(recovered)))} ({len(recovered)}/{len(at)} recovered)"
+                           if recovered else f"- (0/{len(at)} recovered)") + " |")
+    if not rows:
+        return []
+    span = steps_text(float(study.report["drop_span"]))
+    return ["", f"Curricula at their switches (means over seeds [95 % t interval]; levels over {span} env steps "
+            "of the training curve before and after; the evaluation is the last during training before the switch, "
+            "on the target task; recovery: env steps until the rolling mean is back at the level before, median "
+            "over the seeds that got there):", "",
+            "| condition | switch | at env step | level before (the stage's success) | target-task evaluation before "
+            "| level after | drop | recovery |", "|---|---|---|---|---|---|---|---|", *rows]
+
+
+def ranking_lines(tasks: dict[str, TaskData]) -> list[str]:
+    rows = []
+    for task, data in tasks.items():
+        r = claims.ranking(data.endpoints)
+        if r is not None:
+            rows.append(f"| {TASK_NUMBERS[task]} | {len(r.conditions)} | {r.rho:+.2f} [{r.low:+.2f}, {r.high:+.2f}] | "
+                        f"**{r.verdict}** |")
+    if not rows:
+        return []
+    return ["", "5.3: \"the evaluation rankings were highly consistent with the order of rewards\": Spearman's rho "
+            "between the conditions' mean late curve and mean in-distribution evaluation, with a stratified bootstrap "
+            "interval (seeds resampled within each condition; a pooled, exploratory statement, agrees if the interval "
+            "lies above 0):", "", "| task | conditions | rho [95 % CI] | verdict |", "|---|---|---|---|", *rows]
 
 
 def setup_lines(study, results_dir: Path, tasks: dict[str, TaskData],
@@ -493,26 +298,33 @@ def setup_lines(study, results_dir: Path, tasks: dict[str, TaskData],
               f"every seed of a fine-tuning condition starts from pre-training seed {study.source_seed}")
     lines.append(f"- Sources: {source}.")
     for task, spec in study.tasks.items():
+        threshold = tasks[task].endpoints.threshold
+        rule = ("not set: the baseline has not run yet" if threshold is None else
+                f"{threshold:.3f} ({s['ttt_of_baseline']:g} x the baseline's mean late level)")
         lines.append(f"- {TASK_TITLES[task]}: `{' '.join(['task=' + task, *spec.overrides])}`"
                      + (f", {spec.total_steps:,} env steps" if spec.total_steps else "")
-                     + f"; threshold {tasks[task].threshold_rule}."
+                     + f"; time-to-threshold level {rule}."
                      + (f" Left out, trained to another budget: {', '.join(tasks[task].other_budget)}."
                         if tasks[task].other_budget else ""))
     lines += [
-        f"- Curves: last-step `{s['metric']}` per training episode, rolling mean of {s['window']} episodes "
-        "(exported in bins, read back as episodes). Start: the target task's first window; final: the last window; "
-        f"area: the curve's mean over the run; early: its mean over the first {s['early_fraction']:g} of the budget "
-        "(a curriculum's curve is then on its easier first stage, as in the paper's figures; 'early evaluations' "
-        "are the evaluations during training in that time, on the target task); "
-        "time to threshold: env steps until the target task's curve reaches the threshold (a run that never does "
-        "counts with its length: '>='); charged: plus the source's pre-training steps.",
+        f"- Curves: last-step `{s['metric']}` per training episode (exported in bins of episodes); rolling means "
+        f"over {s['window']} episodes.",
+        f"- Endpoints, one per claim, fixed in the study file before the runs (B: the task's budget): **jump**, the "
+        "zero-shot level (episodes before any update, deterministic policy); **late**, the training curve's mean "
+        f"over the last {1 - s['late_from']:.0%} of B (after every switch: all conditions on the target task); "
+        f"**ttt**, env steps from the first step on the target task until the rolling mean reaches "
+        f"{s['ttt_of_baseline']:g} x the baseline's mean late level (a run that never does counts as B); "
+        f"**early evaluations**, the mean of the evaluations during training (on the target task) in the first "
+        f"{s['early_fraction']:.0%} of B; **in / ood**, the final evaluation; **drop**, the curve's mean over "
+        f"{steps_text(float(s['drop_span']))} env steps before a switch minus the mean over as many after.",
         f"- Evaluation: the final agent's deterministic policy, {study.evaluation['episodes']} episodes per split "
         f"from seed {study.evaluation['seed']} (held out from the evaluations during training).",
-        "- Intervals: 95 % percentile bootstrap (10,000 resamples); a difference resamples both groups. "
-        "'best:' picks the strategy's condition with the highest mean area on the task, on the same data it is "
-        "then judged on (which favours it a little).",
-        f"- Margins m: {s['margin']:g} in fractional success, {s['steps_margin']:g} of the budget in time to "
-        "threshold.",
+        "- Statistics (trifinger_mj/stats.py): the gain of a over b (b minus a where lower is better) with a 95 % "
+        "Welch t interval, or a paired t interval over common seeds where both conditions fine-tune from the "
+        "same source agents or are curricula sharing their first stage; p two-sided for no difference; "
+        "'detectable': the smallest true gain this design finds significant 80 % of the time at the spread "
+        "observed (shown where the verdict is inconclusive). The margin m is "
+        f"{s['relative_margin']:.0%} of b's mean (of the level before the switch for a drop).",
     ]
     return lines
 
@@ -534,15 +346,14 @@ def sources_lines(study, tasks: dict[str, TaskData], pretrain) -> list[str]:
             lines.append(f"| {name} | {run.seed} | {int(run.summary.get('env_steps', 0)):,} | {why} | {result} |")
     rows = []
     for task, data in tasks.items():
-        for condition, runs in data.runs.items():
-            levels = [r.summary["transfer"]["zero_shot"]["fractional_success_mean"] for r in runs
-                      if "zero_shot" in r.summary.get("transfer", {})]
+        for condition in data.runs:
+            levels = data.endpoints.of(condition, "jump")
             if levels:
-                rows.append(f"| {TASK_NUMBERS[task]} | {condition} | {len(levels)} | {sum(levels) / len(levels):.3f} "
-                            f"({', '.join(f'{v:.2f}' for v in levels)}) |")
+                rows.append(f"| {TASK_NUMBERS[task]} | {condition} | {len(levels)} | {_mean_ci(list(levels.values()))} "
+                            f"({', '.join(f'{v:.2f}' for v in levels.values())}) |")
     if rows:
-        lines += ["", "Zero-shot: each transferred agent on its target task before any update (100 episodes, the "
-                  "deterministic policy), mean over seeds (each seed's):", "",
+        lines += ["", "Zero-shot (the jump-start endpoint): each agent on its target task before any update, the "
+                  "deterministic policy, mean over seeds [95 % t interval] (each seed's):", "",
                   "| task | condition | seeds | zero-shot fractional success |", "|---|---|---|---|", *rows]
     return lines
 
@@ -554,34 +365,27 @@ def _rel(path: Path) -> str:
         return str(path)
 
 
-def render(study, results_dir: Path, tasks: dict[str, TaskData], pretrain, results: list[ClaimResult],
+def render(study, results_dir: Path, tasks: dict[str, TaskData], pretrain, results: list[claims.Judged],
            figs: dict[str, list[tuple[str, str]]]) -> str:
     command = (f"python -m trifinger_mj.study {study.name}" if study.path.parent.name == "study"
                else f"python -m trifinger_mj.study --config {study.path}")
     counts = {v: sum(r.verdict == v for r in results) for v in ("agrees", "disagrees", "inconclusive", "not run yet")}
     lines = [f"# The paper's findings at laptop scale: study `{study.name}`", "",
              f"Generated by `{command}` from `{_rel(results_dir)}` alone; do not edit by hand (`{command} "
-             "--report-only` rebuilds it). Each row sets one of Wang and Jin's claims beside what this study "
-             "measured, with a verdict by the rule of its kind (below).", "",
+             "--report-only` rebuilds it). Each row sets one of Wang and Jin's section-5 claims beside what this "
+             "study measured on the claim's endpoint, with a verdict by the rule of its kind (below).", "",
              f"**{counts['agrees']} agree, {counts['disagrees']} disagree, {counts['inconclusive']} inconclusive at "
              f"this scale, {counts['not run yet']} not run yet** (of {len(results)} claims).", "",
-             "## Findings", "",
-             "| # | task | the paper's claim | our result: gain of a over b, mean [95 % CI] | verdict |",
-             "|---|---|---|---|---|"]
-    for r in results:
-        measured = "<br>".join(r.lines) if r.lines else f"not run yet: {r.missing}"
-        claim = r.claim.text + (f" *({r.claim.note})*" if r.claim.note else "")
-        lines.append(f"| {r.claim.number} | {TASK_NUMBERS[r.claim.task]} | {claim} | {measured} | "
-                     f"**{r.verdict}** ({r.claim.kind.replace('_', ' ')}) |")
-    lines += ["", "Verdict rules (gain = a minus b where higher is better, b minus a for time to threshold; "
-              "[lo, hi] its 95 % interval; several comparisons: agrees if all agree, disagrees if any disagrees, "
-              "else inconclusive):", ""]
-    lines += [f"- **{kind.replace('_', ' ')}**: {text}." for kind, text in RULES.items()]
+             "## Findings", "", *claim_rows(results)]
+    lines += ranking_lines(tasks)
+    lines += ["", "Verdict rules (m: the margin):", ""]
+    lines += [f"- **{kind.replace('_', ' ')}**: {text}." for kind, text in claims.RULES.items()]
     lines += ["", "## Set-up", ""] + setup_lines(study, results_dir, tasks, pretrain)
     lines += ["", "## Sources", ""] + sources_lines(study, tasks, pretrain)
     for task, data in tasks.items():
         lines += ["", f"## {TASK_TITLES[task][0].upper() + TASK_TITLES[task][1:]}", ""]
         lines += condition_table(study, data)
+        lines += switch_table(study, data)
         for caption, path in figs.get(task, []):
             lines += ["", f"![{caption}]({path})", "", f"*{caption}.*"]
     lines += ["", "## Reproduce", "", "```bash",
@@ -595,17 +399,26 @@ def render(study, results_dir: Path, tasks: dict[str, TaskData], pretrain, resul
     return "\n".join(lines)
 
 
-def build_report(study, results_dir: Path, docs_dir: Path) -> Path:
-    """Write <docs_dir>/<report name>.md and its figures from the exported results; returns the report's path."""
-    results_dir, docs_dir = Path(results_dir), Path(docs_dir)
+def _load(study, results_dir: Path) -> tuple[dict[str, TaskData], dict[str, list[analyze.Run]]]:
     tasks = {task: load_task(study, results_dir, task) for task in study.tasks}
     pretrain: dict[str, list[analyze.Run]] = {}
     if (results_dir / "pretrain").is_dir():
         for run in analyze.find_runs([results_dir / "pretrain"], study.report["metric"]):
             pretrain.setdefault(run.condition, []).append(run)
-    results = [judge(study, tasks, claim) for claim in CLAIMS if claim.task in study.tasks]
+    return tasks, pretrain
+
+
+def _judge(study, tasks: dict[str, TaskData]) -> list[claims.Judged]:
+    judged = [c for c in claims.CLAIMS if c.task in study.tasks]
+    return claims.judge_all(judged, {t: d.endpoints for t, d in tasks.items()}, study.conditions, study.report)
+
+
+def build_report(study, results_dir: Path, docs_dir: Path) -> Path:
+    """Write <docs_dir>/<report name>.md and its figures from the exported results; returns the report's path."""
+    results_dir, docs_dir = Path(results_dir), Path(docs_dir)
+    tasks, pretrain = _load(study, results_dir)
     figs = figures(study, tasks, docs_dir)
-    text = render(study, results_dir, tasks, pretrain, results, figs)
+    text = render(study, results_dir, tasks, pretrain, _judge(study, tasks), figs)
     path = docs_dir / f"{study.report_name}.md"
     path.parent.mkdir(parents=True, exist_ok=True)
     if not path.exists() or path.read_text() != text:
@@ -613,7 +426,7 @@ def build_report(study, results_dir: Path, docs_dir: Path) -> Path:
     return path
 
 
-def claim_results(study, results_dir: Path) -> dict[str, ClaimResult]:
+def claim_results(study, results_dir: Path) -> dict[str, claims.Judged]:
     """The judged claims by number (what the report's table shows), for tests and scripts."""
-    tasks = {task: load_task(study, Path(results_dir), task) for task in study.tasks}
-    return {c.number: judge(study, tasks, c) for c in CLAIMS if c.task in study.tasks}
+    tasks, _ = _load(study, Path(results_dir))
+    return {r.claim.number: r for r in _judge(study, tasks)}

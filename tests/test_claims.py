@@ -1,0 +1,219 @@
+"""The study's claims (trifinger_mj.study.claims) and report on synthetic exported runs whose answers are known:
+each endpoint computed as stated, the pairing, the verdict rules, and the report's rows."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from trifinger_mj import stats
+from trifinger_mj.paths import data_dir
+from trifinger_mj.study import claims
+from trifinger_mj.study import report as study_report
+from trifinger_mj.study.definition import load_study
+from trifinger_mj.study.export import CURVE_FIELDS, binned_curve
+
+SMALL = data_dir("conf") / "study" / "small.yaml"
+EPISODES, STEPS = 400, 125  # a 50 k-step budget of 125-step episodes
+
+
+def write_run(folder: Path, curve, switches=(), zero_shot=None, evaluation=None, source_steps=0) -> None:
+    """An exported run: a curve of per-episode values, in bins of 4 episodes, with its summary and evaluation."""
+    folder.mkdir(parents=True, exist_ok=True)
+    stages = [sum(STEPS * (k + 1) > s for s in switches) for k in range(len(curve))]
+    rows = [{"env_step": STEPS * (k + 1), "stage": stages[k], "fractional_success": v, "mean_fractional_success": v,
+             "success": 0, "return": 0.0, "length": STEPS, "wall_time": k} for k, v in enumerate(curve)]
+    with open(folder / "curve.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, CURVE_FIELDS)
+        writer.writeheader()
+        writer.writerows(binned_curve([{k: str(v) for k, v in r.items()} for r in rows], 4, 250))
+    names = ["preliminary", "intermediate", "advanced"][-(len(switches) + 1):]
+    transfer = {"mode": "whole" if source_steps else "none", "source_env_steps": source_steps}
+    if zero_shot is not None:
+        transfer["zero_shot"] = {"fractional_success_mean": zero_shot, "success_mean": 0.0, "episodes": 100.0}
+    summary = {"env_steps": STEPS * len(curve), "stage_switches": list(switches), "curriculum_stages": names,
+               "transfer": transfer}
+    (folder / "summary.json").write_text(json.dumps(summary))
+    if evaluation:
+        (folder / "eval").mkdir(exist_ok=True)
+        splits = {s: {"fractional_success_mean": v, "success_mean": 0.0, "episodes": 100} for s, v in evaluation.items()}
+        (folder / "eval" / "results.json").write_text(json.dumps({"meta": {}, "splits": splits}))
+
+
+SWITCH_2, SWITCHES_3 = [STEPS * 160], [STEPS * 52, STEPS * 160]  # small.yaml's 0.4 and (0.13, 0.4) of 400 episodes
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    """Goal-task results of the small study's conditions, 5 seeds, with known answers: whole starts high and
+    ends higher (jump start and asymptote: agrees), policy equals scratch (no gain: agrees), across-task whole
+    equals whole (matches: agrees), across-task policy spreads over seeds far wider than the margin
+    (matches: inconclusive), the 3-stage curriculum ends well below the 2-stage one (3-stage better:
+    disagrees), the 2-stage curriculum drops from 0.6 to 0.1 at its switch, the 3-stage one hardly at all."""
+    root = tmp_path_factory.mktemp("synthetic")
+    rng = np.random.default_rng(1)
+    ramp = np.linspace(0.0, 0.6, EPISODES)
+
+    def noisy(curve, scale=0.02):
+        return np.clip(curve + rng.normal(0, scale, len(curve)), 0, 1)
+
+    dropped = np.r_[np.full(160, 0.6), np.linspace(0.1, 0.6, EPISODES - 160)]
+    for seed in range(5):
+        offset = [-0.25, -0.12, 0.0, 0.12, 0.25][seed]
+        runs = {  # name: (curve, switches, zero-shot, ood evaluation)
+            "scratch": (noisy(ramp), (), 0.0, 0.4),
+            "policy": (noisy(ramp), (), 0.3, 0.4),
+            "whole": (noisy(np.linspace(0.5, 0.85, EPISODES)), (), 0.5, 0.6),
+            "across_whole": (noisy(np.linspace(0.5, 0.85, EPISODES)), (), 0.5, 0.6),
+            "across_policy": (noisy(np.clip(ramp + offset, 0, 1)), (), 0.3, 0.4),
+            "two_stage_middle": (noisy(dropped), SWITCH_2, 0.0, 0.4),
+            "three_stage": (noisy(ramp * 0.2), SWITCHES_3, 0.0, 0.4),
+        }
+        for name, (curve, switches, zero_shot, ood) in runs.items():
+            ood += rng.normal(0, 0.01)
+            source = {"whole": 200_000, "policy": 200_000, "across_whole": 20_000, "across_policy": 20_000}.get(name, 0)
+            write_run(root / "results" / "goal" / name / f"seed={seed}", curve, switches,
+                      zero_shot + rng.normal(0, 0.01), {"in": ood + 0.1, "ood": ood}, source)
+    # an export from before a budget change: left out of the comparisons, and named in the report
+    write_run(root / "results" / "goal" / "scratch" / "seed=5", np.ones(EPISODES // 2), (), 0.0, {"in": 1, "ood": 1})
+    raw = yaml.safe_load(SMALL.read_text())
+    raw["tasks"]["goal"]["total_steps"] = STEPS * EPISODES  # size and mass: not run
+    raw["seeds"] = [0, 1, 2, 3, 4]
+    path = root / "small_synthetic.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return root, load_study(path)
+
+
+def test_endpoints_are_computed_as_stated(synthetic):
+    root, study = synthetic
+    data = study_report.load_task(study, root / "results", "goal")
+    e = data.endpoints
+    assert sorted(e.values["scratch"]) == [0, 1, 2, 3, 4]  # seed 5, of another budget, is left out
+    run = data.runs["scratch"][0]
+    late = (run.steps > 0.7 * STEPS * EPISODES)  # the last 30 % of the budget: whole bins of 4 episodes
+    assert e.values["scratch"][0]["late"] == pytest.approx(run.values[late].mean())
+    assert e.values["whole"][0]["jump"] == pytest.approx(data.runs["whole"][0].summary["transfer"]["zero_shot"]
+                                                         ["fractional_success_mean"])
+    assert e.values["whole"][0]["ood"] == pytest.approx(data.runs["whole"][0].evaluation["ood"]["fractional_success_mean"])
+    # ttt: from the first step on the target task to 0.8 x the baseline's mean late level; a curriculum counts
+    # from its switch
+    assert e.threshold == pytest.approx(0.8 * np.mean([v["late"] for v in e.values["scratch"].values()]))
+    two = data.runs["two_stage_middle"][0]
+    after = two.steps > SWITCH_2[0]
+    smoothed = np.convolve(two.values[after], np.ones(20) / 20, mode="valid")
+    first = int(np.argmax(smoothed >= e.threshold)) + 19
+    assert e.values["two_stage_middle"][0]["ttt"] == pytest.approx(two.steps[after][first] - SWITCH_2[0])
+    # drop: the mean over 5 k steps before the switch minus the 5 k after; 0.6 before, about 0.16 after
+    drop = e.values["two_stage_middle"][0]["drop"]
+    before = two.values[(two.steps > SWITCH_2[0] - 5000) & (two.steps <= SWITCH_2[0])].mean()
+    assert drop == pytest.approx(before - two.values[(two.steps > SWITCH_2[0]) & (two.steps <= SWITCH_2[0] + 5000)].mean())
+    assert 0.35 < drop < 0.55
+    rows = e.switches["three_stage"][0]
+    assert [r["switch"] for r in rows] == SWITCHES_3 and e.values["three_stage"][0]["first_drop"] == rows[0]["drop"]
+
+
+def test_pairing_follows_what_seeds_share(synthetic):
+    _, study = synthetic
+    shares = lambda a, b: claims.shares_seeds(study.conditions, a, b)  # noqa: E731
+    assert shares("whole", "policy")  # one source agent per seed
+    assert shares("two_stage_middle", "three_stage")  # one first stage per seed
+    assert not shares("whole", "scratch") and not shares("whole", "across_whole")  # nothing shared
+    assert not shares("two_stage_middle", "scratch")
+
+
+def test_verdicts_on_known_answers(synthetic):
+    root, study = synthetic
+    results = study_report.claim_results(study, root / "results")
+    assert results["3"].verdict == "agrees"  # whole-model jump start on task 2
+    assert results["5"].verdict == "agrees"  # higher asymptote
+    assert results["7"].verdict == "agrees"  # policy-only: no gain
+    assert results["12"].verdict == "agrees"  # across-task matches within-task
+    assert results["13"].verdict == "inconclusive"  # too spread over seeds to say
+    assert results["13"].result.comparison.detectable > results["13"].result.margin
+    assert results["26"].verdict == "disagrees"  # the 3-stage curriculum is worse than the 2-stage here
+    assert results["26"].result.comparison.test == "paired"
+    assert results["42"].verdict == "agrees"  # fine-tuning generalizes at least as well out of distribution
+    assert results["5"].result.comparison.test == "Welch"
+    assert results["1"].verdict == "not run yet"  # task 1 is not in this study
+
+
+def test_the_interval_of_a_claim_is_the_t_interval_of_its_seeds(synthetic):
+    root, study = synthetic
+    data = study_report.load_task(study, root / "results", "goal").endpoints
+    result = study_report.claim_results(study, root / "results")["5"].result
+    reference = stats.welch(list(data.of("whole", "late").values()), list(data.of("scratch", "late").values()))
+    assert (result.comparison.low, result.comparison.high) == pytest.approx((reference.low, reference.high))
+    assert result.margin == pytest.approx(0.2 * np.mean(list(data.of("scratch", "late").values())))
+
+
+def _result(lo: float, hi: float, margin: float = 0.1) -> claims.Result:
+    comparison = stats.Comparison("Welch", (lo + hi) / 2, lo, hi, 0.5, 0.2, 0.05, 8.0, 5, 5, 0.5, 0.5)
+    return claims.Result("late", "a", "b", comparison, margin, 0.5)
+
+
+@pytest.mark.parametrize("kind, lo, hi, expected", [
+    ("better", 0.01, 0.2, "agrees"), ("better", -0.2, -0.01, "disagrees"), ("better", -0.05, 0.05, "disagrees"),
+    ("better", -0.1, 0.3, "inconclusive"),
+    ("no_gain", 0.01, 0.2, "disagrees"), ("no_gain", -0.3, 0.05, "agrees"), ("no_gain", -0.1, 0.3, "inconclusive"),
+    ("matches", -0.05, 0.05, "agrees"), ("matches", 0.12, 0.3, "disagrees"), ("matches", -0.2, 0.05, "inconclusive"),
+    ("not_worse", -0.05, 0.2, "agrees"), ("not_worse", -0.4, -0.15, "disagrees"),
+    ("not_worse", -0.2, 0.0, "inconclusive"),
+    ("drops", 0.05, 0.3, "agrees"), ("drops", -0.05, 0.05, "disagrees"), ("no_drop", -0.05, 0.05, "agrees"),
+    ("no_drop", 0.2, 0.4, "disagrees"),
+])
+def test_verdict_rules(kind, lo, hi, expected):
+    assert claims.verdict(kind, _result(lo, hi)) == expected
+
+
+def test_every_claim_names_conditions_of_the_small_study():
+    study = load_study(SMALL)
+    for claim in claims.CLAIMS:
+        assert claim.kind in claims.RULES and claim.endpoint in claims.ENDPOINT_LABELS, claim.number
+        for name in (claim.a, claim.b, *(n for _, a, b in claim.secondary for n in (a, b))):
+            if name is None:
+                continue
+            cond = study.conditions[name]
+            assert cond.tasks is None or claim.task in cond.tasks, (claim.number, name)
+    assert len({c.number for c in claims.CLAIMS}) == len(claims.CLAIMS)
+
+
+def test_report_rows_and_figures(synthetic, tmp_path):
+    root, study = synthetic
+    (tmp_path / "images").mkdir()
+    for stale in ("study_size_across.png", "study_paper_goal_best.png"):  # an earlier report's; another study's
+        (tmp_path / "images" / stale).write_bytes(b"png")
+    path = study_report.build_report(study, root / "results", tmp_path)
+    assert not (tmp_path / "images" / "study_size_across.png").exists()  # no longer drawn: removed
+    assert (tmp_path / "images" / "study_paper_goal_best.png").exists()  # not this report's: kept
+    text = path.read_text()
+    assert "Left out, trained to another budget: scratch/seed=5 (25,000 env steps)." in text
+    rows = [line for line in text.splitlines() if line.startswith("| ") and line.split("|")[1].strip()[:2].isdigit()
+            and line.split("|")[2].strip() in "123"]
+    assert len(rows) == len(claims.CLAIMS)
+    assert sum("not run yet" in r for r in rows) == sum(c.task != "goal" for c in claims.CLAIMS)
+    assert "| two_stage_middle | 1 | 20 k |" in text  # the switch table
+    for kind in ("finetune", "across", "curriculum", "best", "evaluation"):
+        assert f"images/study_goal_{kind}.png" in text and (tmp_path / "images" / f"study_goal_{kind}.png").is_file()
+    mtimes = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
+    study_report.build_report(study, root / "results", tmp_path)  # unchanged results: nothing rewritten
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()} == mtimes
+
+
+def test_report_without_results_says_not_run_yet(tmp_path):
+    study = load_study(SMALL)
+    text = study_report.build_report(study, tmp_path / "nothing", tmp_path / "docs").read_text()
+    assert f"0 agree, 0 disagree, 0 inconclusive at this scale, {len(claims.CLAIMS)} not run yet" in text
+
+
+def test_a_late_window_before_a_switch_fails_the_study_file(tmp_path):
+    raw = yaml.safe_load(SMALL.read_text())
+    raw["report"]["late_from"] = 0.5  # two_stage_late switches at 0.6
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ValueError, match="late_from.*two_stage_late"):
+        load_study(path)

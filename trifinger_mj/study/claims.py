@@ -1,0 +1,415 @@
+"""The paper's section-5 claims, each with one endpoint fixed before the runs, and their verdicts.
+
+Every claim names the two conditions it compares (the ones the paper names: the 1200 switch where it says 1200,
+policy-only where it says policy-only; no condition is picked by its results) and one primary endpoint. The
+effect is a minus b (b minus a where lower is better), with a Welch t interval, or a paired one where the
+seeds share a source agent or a first curriculum stage (trifinger_mj.stats); margins are relative to b's mean.
+Secondary comparisons are shown beside a claim and do not change its verdict.
+
+Endpoints, per seed (the exported runs of trifinger_mj.analyze; spans in env steps of the task's budget B):
+- jump: the zero-shot level, the mean fractional success of the episodes evaluated before any update;
+- late: the training curve's mean over (late_from x B, B], where every condition is on its target task;
+- ttt: env steps from the first step on the target task until the curve's rolling mean reaches ttt_of_baseline
+  x the baseline's mean late level; a run that never does counts as B (worse than any it could show);
+- early_eval: the mean of the evaluations during training (always on the target task) up to early_fraction x B;
+- in, ood: the final evaluation's fractional success (held-out episodes);
+- drop: the curve's mean over drop_span env steps before a curriculum's switch into the target task minus its
+  mean over drop_span after it (lower is better; 0 without a switch); first_drop: the same at its first switch.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import stats as scipy_stats
+
+from trifinger_mj import analyze, metrics, stats
+
+LOWER_IS_BETTER = ("ttt", "drop", "first_drop")
+ENDPOINT_LABELS = {"jump": "zero-shot jump start", "late": "late training curve", "ttt": "time to threshold",
+                   "early_eval": "early evaluations", "in": "in-distribution evaluation",
+                   "ood": "out-of-distribution evaluation", "drop": "drop at the switch into the target task",
+                   "first_drop": "drop at the first switch"}
+
+# a is better than b / brings no gain / matches / is at least as good; m = relative_margin x |mean of b|.
+RULES = {
+    "better": "agrees if the interval of the gain lies above 0; disagrees if it lies below 0, or within (-m, +m) "
+              "(no effect as large as the margin); else inconclusive",
+    "no_gain": "agrees if the interval lies below +m (any gain is smaller than the margin); disagrees if it lies "
+               "above 0 (a significant gain); else inconclusive",
+    "matches": "agrees if the interval lies within (-m, +m); disagrees if it excludes 0 and is not within the "
+               "margin; else inconclusive",
+    "not_worse": "agrees if the interval lies above -m; disagrees if it lies below 0; else inconclusive",
+    # one condition's drop at a switch, m relative to its level before the switch
+    "drops": "agrees if the interval of the drop lies above 0; disagrees if it lies below 0 or within (-m, +m); "
+             "else inconclusive",
+    "no_drop": "agrees if the interval of the drop lies within (-m, +m); disagrees if it lies above 0; else "
+               "inconclusive",
+}
+
+
+# What the paper names as each strategy's best condition on each task (section 5.2 and 5.3), drawn together in
+# the report's comparison figure: the task-1 optimum switch at 1200, task 3's switch at 400 and its policy-only
+# fine-tuning; on task 2 the paper names no 2-stage switch, so the claims take task 1's, named here before the runs.
+NAMED_BEST = {
+    "size": {"fine-tuning": "whole", "2-stage curriculum": "two_stage_middle", "3-stage curriculum": "three_stage"},
+    "goal": {"fine-tuning": "whole", "2-stage curriculum": "two_stage_middle", "3-stage curriculum": "three_stage"},
+    "mass": {"fine-tuning": "policy", "2-stage curriculum": "two_stage_400", "3-stage curriculum": "three_stage"},
+}
+
+
+@dataclass(frozen=True)
+class Claim:
+    number: str
+    task: str
+    section: str  # where the paper says it
+    text: str  # the paper's claim in one sentence
+    kind: str  # a key of RULES
+    endpoint: str  # a key of ENDPOINT_LABELS
+    a: str
+    b: str | None  # None: a's values alone (the drop at a switch)
+    secondary: tuple[tuple[str, str, str | None], ...] = ()  # (endpoint, a, b), shown, not judged
+    note: str = ""
+
+
+def _c(number, task, section, text, kind, endpoint, a, b, secondary=(), note="") -> Claim:
+    return Claim(number, task, section, text, kind, endpoint, a, b, tuple(secondary), note)
+
+
+CLAIMS = [
+    # 5.1.1 fine-tuning within the tasks (Figs 5-7)
+    _c("1", "size", "5.1.1", "Whole-model transfer gives a jump start on task 1.", "better", "jump", "whole",
+       "scratch", [("late", "whole", "scratch")]),
+    _c("2", "size", "5.1.1", "Whole-model transfer converges faster than learning from scratch on task 1.",
+       "better", "ttt", "whole", "scratch"),
+    _c("3", "goal", "5.1.1", "Whole-model transfer gives a jump start on task 2.", "better", "jump", "whole",
+       "scratch"),
+    _c("4", "goal", "5.1.1", "Whole-model transfer converges faster than learning from scratch on task 2.",
+       "better", "ttt", "whole", "scratch"),
+    _c("5", "goal", "5.1.1", "Whole-model transfer reaches a higher asymptote than learning from scratch on task 2.",
+       "better", "late", "whole", "scratch", [("in", "whole", "scratch")]),
+    _c("6", "size", "5.1.1", "Policy-only transfer brings no significant gain on task 1.", "no_gain", "late",
+       "policy", "scratch", [("jump", "policy", "scratch"), ("ttt", "policy", "scratch")]),
+    _c("7", "goal", "5.1.1", "Policy-only transfer brings no significant gain on task 2.", "no_gain", "late",
+       "policy", "scratch", [("jump", "policy", "scratch"), ("ttt", "policy", "scratch")]),
+    _c("8", "mass", "5.1.1", "On task 3 (mass hidden) policy-only transfer does better than whole-model transfer.",
+       "better", "late", "policy", "whole"),
+    _c("9", "mass", "5.1.1", "... and slightly better than the baseline.", "better", "late", "policy", "scratch"),
+    _c("10", "mass", "5.1.1", "On task 3 whole-model transfer gives a jump start ...", "better", "jump", "whole",
+       "scratch"),
+    _c("11", "mass", "5.1.1", "... then oscillates and ends below the baseline.", "better", "late", "scratch",
+       "whole"),
+    # 5.1.2 across tasks (Fig 8)
+    _c("12", "goal", "5.1.2", "Across-task whole-model fine-tuning (from grasping) performs very similar to "
+       "within-task whole-model fine-tuning on task 2.", "matches", "late", "across_whole", "whole",
+       [("ttt", "across_whole", "whole")]),
+    _c("13", "goal", "5.1.2", "The same holds for policy-only fine-tuning.", "matches", "late", "across_policy",
+       "policy"),
+    # 5.2 curricula, task 1 (Figs 9-11)
+    _c("14", "size", "5.2", "The 3-stage curriculum boosts learning early on task 1 ...", "better", "early_eval",
+       "three_stage", "scratch", note="on the evaluations during training, which are on the target task"),
+    _c("15", "size", "5.2", "... but not the time to threshold ...", "no_gain", "ttt", "three_stage", "scratch"),
+    _c("16", "size", "5.2", "... nor the asymptotic performance.", "no_gain", "late", "three_stage", "scratch"),
+    _c("17a", "size", "5.2", "Performance drops each time the 3-stage curriculum changes its sub-task on task 1: "
+       "into the intermediate task ...", "drops", "first_drop", "three_stage", None),
+    _c("17b", "size", "5.2", "... and into the advanced task.", "drops", "drop", "three_stage", None),
+    _c("18", "size", "5.2", "The drop is larger for the 2-stage curriculum (switch at 1200) than for the 3-stage.",
+       "better", "drop", "three_stage", "two_stage_middle"),
+    _c("19", "size", "5.2", "The 2-stage switch at 1200 beats the switch at 800 on task 1.", "better", "late",
+       "two_stage_middle", "two_stage_early", [("ttt", "two_stage_middle", "two_stage_early")]),
+    _c("20", "size", "5.2", "The 2-stage switch at 1200 beats the switch at 1800 on task 1.", "better", "late",
+       "two_stage_middle", "two_stage_late", [("ttt", "two_stage_middle", "two_stage_late")]),
+    _c("21", "size", "5.2", "All approaches beat the baseline on task 1 (Fig 11): whole-model fine-tuning.",
+       "better", "late", "whole", "scratch"),
+    _c("22", "size", "5.2", "... the 3-stage curriculum.", "better", "late", "three_stage", "scratch"),
+    _c("23", "size", "5.2", "... the 2-stage curriculum (switch at 1200).", "better", "late", "two_stage_middle",
+       "scratch"),
+    _c("24", "size", "5.2", "The 2-stage curriculum (1200) is the best strategy on task 1: against fine-tuning.",
+       "better", "late", "two_stage_middle", "whole"),
+    _c("25", "size", "5.2", "... against the 3-stage curriculum.", "better", "late", "two_stage_middle",
+       "three_stage"),
+    # 5.2 curricula, task 2 (Fig 12)
+    _c("26", "goal", "5.2", "On task 2 the 3-stage curriculum outperforms the 2-stage one.", "better", "late",
+       "three_stage", "two_stage_middle", note="the 2-stage switch at 1200, named before the runs"),
+    _c("27", "goal", "5.2", "On task 2 no curriculum improves on the baseline: the 3-stage.", "no_gain", "late",
+       "three_stage", "scratch"),
+    _c("28", "goal", "5.2", "... the 2-stage (1200).", "no_gain", "late", "two_stage_middle", "scratch"),
+    _c("29", "goal", "5.2", "Fine-tuning is the best strategy on task 2: against the 3-stage curriculum.", "better",
+       "late", "whole", "three_stage"),
+    _c("30", "goal", "5.2", "... against the 2-stage curriculum.", "better", "late", "whole", "two_stage_middle"),
+    # 5.2 curricula, task 3 (Fig 13)
+    _c("31", "mass", "5.2", "On task 3 the 2-stage curriculum switching at 400 is the best strategy: against the "
+       "baseline.", "better", "late", "two_stage_400", "scratch", [("ttt", "two_stage_400", "scratch")]),
+    _c("32", "mass", "5.2", "... against fine-tuning (policy-only, the better one on task 3).", "better", "late",
+       "two_stage_400", "policy"),
+    _c("33", "mass", "5.2", "... against the switch at 800.", "better", "late", "two_stage_400", "two_stage_early"),
+    _c("34", "mass", "5.2", "On task 3 the unobserved change brings no performance drop (switch at 400).",
+       "no_drop", "drop", "two_stage_400", None),
+    _c("35", "mass", "5.2", "The 3-stage curriculum does about as well as the 2-stage switch at 400 on task 3.",
+       "matches", "late", "three_stage", "two_stage_400"),
+    _c("36", "mass", "5.2", "The 3-stage curriculum softens the drop against a direct switch at 800 on task 3.",
+       "better", "drop", "three_stage", "two_stage_early"),
+    # 5.3 evaluation (the paper's evaluation figure)
+    _c("37", "size", "5.3", "Transfer generalizes at least as well as the baseline on task 1 (OOD): whole-model.",
+       "not_worse", "ood", "whole", "scratch", [("in", "whole", "scratch")]),
+    _c("38", "size", "5.3", "... the 3-stage curriculum.", "not_worse", "ood", "three_stage", "scratch"),
+    _c("39", "size", "5.3", "The 2-stage curriculum (1200) is the most robust and generalizable on task 1: against "
+       "the baseline.", "better", "ood", "two_stage_middle", "scratch", [("in", "two_stage_middle", "scratch")]),
+    _c("40", "size", "5.3", "... against fine-tuning.", "better", "ood", "two_stage_middle", "whole"),
+    _c("41", "size", "5.3", "... against the 3-stage curriculum.", "better", "ood", "two_stage_middle",
+       "three_stage"),
+    _c("42", "goal", "5.3", "Fine-tuning generalizes at least as well as the baseline on task 2 (OOD).",
+       "not_worse", "ood", "whole", "scratch"),
+    _c("43", "goal", "5.3", "The 3-stage curriculum generalizes better than the baseline on task 2 (OOD).",
+       "better", "ood", "three_stage", "scratch", [("in", "three_stage", "scratch")]),
+    _c("44", "mass", "5.3", "Policy-only fine-tuning generalizes better than the baseline on task 3: "
+       "in distribution.", "better", "in", "policy", "scratch"),
+    _c("45", "mass", "5.3", "... out of distribution.", "better", "ood", "policy", "scratch"),
+    _c("46", "mass", "5.3", "... and better than the 3-stage curriculum: in distribution.", "better", "in", "policy",
+       "three_stage"),
+    _c("47", "mass", "5.3", "... out of distribution.", "better", "ood", "policy", "three_stage"),
+    _c("48", "mass", "5.3", "The 2-stage curriculum (400) generalizes at least as well as the baseline on task 3.",
+       "not_worse", "ood", "two_stage_400", "scratch"),
+]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Endpoints per seed
+
+
+@dataclass
+class Endpoints:
+    """What the claims of one task are judged on: per condition, per seed, per endpoint."""
+
+    task: str
+    budget: float
+    threshold: float | None  # the ttt level: ttt_of_baseline x the baseline's mean late level
+    values: dict[str, dict[int, dict[str, float]]] = field(default_factory=dict)  # condition -> seed -> endpoint
+    reached: dict[str, dict[int, bool]] = field(default_factory=dict)  # condition -> seed -> reached the threshold
+    switches: dict[str, dict[int, list[dict[str, float | None]]]] = field(default_factory=dict)  # per switch
+
+    def of(self, condition: str, endpoint: str) -> dict[int, float]:
+        """{seed: value} of the seeds that have the endpoint."""
+        return {seed: v[endpoint] for seed, v in self.values.get(condition, {}).items()
+                if endpoint in v and not math.isnan(v[endpoint])}
+
+
+def late_window(settings: dict[str, Any], budget: float) -> tuple[float, float]:
+    return float(settings["late_from"]) * budget, budget
+
+
+def run_endpoints(run: analyze.Run, settings: dict[str, Any], budget: float) -> dict[str, float]:
+    """The endpoints that need no threshold (all but ttt)."""
+    out: dict[str, float] = {}
+    zero_shot = run.summary.get("transfer", {}).get("zero_shot")
+    if zero_shot:
+        out["jump"] = float(zero_shot["fractional_success_mean"])
+    out["late"] = metrics.window_mean(run.steps, run.values, *late_window(settings, budget))
+    early = [value for step, value in run.eval_curve if 0 < step <= float(settings["early_fraction"]) * budget]
+    if early:
+        out["early_eval"] = float(np.mean(early))
+    for split in ("in", "ood"):
+        if split in run.evaluation:
+            out[split] = float(run.evaluation[split]["fractional_success_mean"])
+    out["drop"] = out["first_drop"] = 0.0  # no switch, no drop
+    for name, switch in (("first_drop", run.switches[:1]), ("drop", run.switches[-1:])):
+        if switch:
+            before, after, _ = metrics.switch_drop(run.steps, run.values, switch[0], float(settings["drop_span"]),
+                                                   int(settings["window"]))
+            out[name] = before - after
+    return out
+
+
+def switch_rows(run: analyze.Run, settings: dict[str, Any]) -> list[dict[str, float | None]]:
+    """Per switch: the env step, the stage's level before it (training curve, and the last evaluation on the
+    target task at or before it), the level after it, the drop and the env steps to recover the level."""
+    rows = []
+    for switch in run.switches:
+        before, after, recovery = metrics.switch_drop(run.steps, run.values, switch, float(settings["drop_span"]),
+                                                      int(settings["window"]))
+        evaluated = [value for step, value in run.eval_curve if step <= switch]
+        rows.append({"switch": float(switch), "before": before, "eval_before": evaluated[-1] if evaluated else None,
+                     "after": after, "drop": before - after, "recovery": recovery})
+    return rows
+
+
+def task_endpoints(task: str, runs: dict[str, list[analyze.Run]], settings: dict[str, Any], budget: float,
+                   baseline: str) -> Endpoints:
+    data = Endpoints(task=task, budget=budget, threshold=None)
+    for condition, group in runs.items():
+        data.values[condition] = {r.seed: run_endpoints(r, settings, budget) for r in group}
+        data.switches[condition] = {r.seed: switch_rows(r, settings) for r in group if r.switches}
+    base_late = list(data.of(baseline, "late").values())
+    if base_late:
+        data.threshold = float(settings["ttt_of_baseline"]) * float(np.mean(base_late))
+        for condition, group in runs.items():
+            data.reached[condition] = {}
+            for r in group:
+                start = float(r.switches[-1]) if r.switches else 0.0
+                steps = metrics.steps_to_threshold(r.steps, r.values, data.threshold, int(settings["window"]), start)
+                data.values[condition][r.seed]["ttt"] = budget if steps is None else steps
+                data.reached[condition][r.seed] = steps is not None
+    return data
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Comparisons and verdicts
+
+
+@dataclass
+class Result:
+    """One comparison: the endpoint, its conditions and their test."""
+
+    endpoint: str
+    a: str
+    b: str | None
+    comparison: stats.Comparison  # effect = the gain of a over b (b - a where lower is better)
+    margin: float
+    reference: float  # |mean of b| (or of the level before a switch) that the margin is relative to
+    reached: dict[str, str] = field(default_factory=dict)  # for ttt: "k/n" per condition
+
+
+def compare(data: Endpoints, endpoint: str, a: str, b: str | None, paired: bool, relative_margin: float,
+            seeds_before: dict[int, float] | None = None) -> Result | None:
+    """The gain of a over b on `endpoint` (None where either has no values yet); paired over their common seeds
+    where `paired` and at least two seeds are common."""
+    va = data.of(a, endpoint)
+    if b is None:  # the drop itself, against none
+        if len(va) < 1:
+            return None
+        before = [v for s, v in (seeds_before or {}).items() if s in va]
+        reference = abs(float(np.mean(before))) if before else 0.0
+        return Result(endpoint, a, None, stats.one_sample(list(va.values())), relative_margin * reference, reference)
+    vb = data.of(b, endpoint)
+    if not va or not vb:
+        return None
+    lower = endpoint in LOWER_IS_BETTER
+    common = sorted(set(va) & set(vb))
+    if paired and len(common) >= 2:
+        x, y = [va[s] for s in common], [vb[s] for s in common]
+        comparison = stats.paired(y, x) if lower else stats.paired(x, y)
+    else:
+        x, y = list(va.values()), list(vb.values())
+        comparison = stats.welch(y, x) if lower else stats.welch(x, y)
+    reference = abs(float(np.mean(list(vb.values()))))
+    reached = {}
+    if endpoint == "ttt":
+        for name in (a, b):
+            hits = [data.reached.get(name, {}).get(s, False) for s in data.of(name, "ttt")]
+            reached[name] = f"{sum(hits)}/{len(hits)}"
+    return Result(endpoint, a, b, comparison, relative_margin * reference, reference, reached)
+
+
+def verdict(kind: str, result: Result) -> str:
+    lo, hi, m = result.comparison.low, result.comparison.high, result.margin
+    if any(math.isnan(v) for v in (lo, hi)):
+        return "inconclusive"
+    if kind in ("better", "drops"):
+        return "agrees" if lo > 0 else "disagrees" if hi < 0 or (-m < lo and hi < m) else "inconclusive"
+    if kind == "no_gain":
+        return "agrees" if hi < m else "disagrees" if lo > 0 else "inconclusive"
+    if kind in ("matches", "no_drop"):
+        return "agrees" if -m < lo and hi < m else "disagrees" if lo > 0 or hi < 0 else "inconclusive"
+    if kind == "not_worse":
+        return "agrees" if lo > -m else "disagrees" if hi < 0 else "inconclusive"
+    raise ValueError(f"unknown claim kind {kind!r}; expected one of {sorted(RULES)}")
+
+
+def shares_seeds(conditions: dict[str, Any], a: str, b: str | None) -> bool:
+    """Whether seed k of a and of b share something that makes them dependent: the same source agent (two
+    fine-tuning conditions from one pre-training) or the same first stage (two curricula)."""
+    if b is None or a not in conditions or b not in conditions:
+        return False
+    ca, cb = conditions[a], conditions[b]
+    return (bool(ca.source) and ca.source == cb.source) or (bool(ca.switch_at) and bool(cb.switch_at))
+
+
+@dataclass
+class Judged:
+    claim: Claim
+    verdict: str  # agrees / disagrees / inconclusive / not run yet
+    result: Result | None
+    secondary: list[Result]
+    missing: str = ""
+
+
+def judge(claim: Claim, data: Endpoints | None, conditions: dict[str, Any], settings: dict[str, Any]) -> Judged:
+    if data is None:
+        return Judged(claim, "not run yet", None, [], f"task {claim.task} is not in this study")
+    for name in (claim.a, claim.b):
+        if name is not None and name not in conditions:
+            return Judged(claim, "not run yet", None, [], f"{name} is not a condition of this study")
+    if claim.endpoint == "ttt" and data.threshold is None:
+        return Judged(claim, "not run yet", None, [], "the baseline has not run yet (the threshold is relative to it)")
+    margin = float(settings["relative_margin"])
+
+    def one(endpoint: str, a: str, b: str | None) -> Result | None:
+        before = None
+        if b is None:  # the margin of a drop is relative to the level before its switch
+            which = 0 if endpoint == "first_drop" else -1
+            before = {s: rows[which]["before"] for s, rows in data.switches.get(a, {}).items() if rows}
+        return compare(data, endpoint, a, b, shares_seeds(conditions, a, b), margin, before)
+
+    result = one(claim.endpoint, claim.a, claim.b)
+    if result is None:
+        missing = [n for n in (claim.a, claim.b) if n is not None and not data.of(n, claim.endpoint)]
+        return Judged(claim, "not run yet", None, [], f"no {ENDPOINT_LABELS[claim.endpoint]} yet for "
+                                                      f"{' or '.join(missing) or claim.a}")
+    secondary = [r for e, a, b in claim.secondary if (e != "ttt" or data.threshold is not None)
+                 and (r := one(e, a, b)) is not None]
+    return Judged(claim, verdict(claim.kind, result), result, secondary)
+
+
+def judge_all(claims: Sequence[Claim], tasks: dict[str, Endpoints], conditions: dict[str, Any],
+              settings: dict[str, Any]) -> list[Judged]:
+    return [judge(c, tasks.get(c.task), conditions, settings) for c in claims]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# A pooled claim: the evaluations rank the conditions as their learning curves do (5.3)
+
+
+@dataclass
+class Ranking:
+    task: str
+    conditions: list[str]
+    rho: float  # Spearman's correlation of the conditions' mean late curve and mean in-distribution evaluation
+    low: float  # its stratified bootstrap interval: seeds resampled within each condition
+    high: float
+    verdict: str
+
+
+def ranking(data: Endpoints, confidence: float = stats.CONFIDENCE, resamples: int = 2000, seed: int = 0) -> Ranking | None:
+    """Whether the final evaluations rank a task's conditions in the order of their late curves: agrees if the
+    interval of Spearman's rho lies above 0, disagrees if below, else inconclusive. None with under 3 conditions."""
+    pairs = {}
+    for condition in data.values:
+        late, evaluated = data.of(condition, "late"), data.of(condition, "in")
+        seeds = sorted(set(late) & set(evaluated))
+        if len(seeds) >= 2:
+            pairs[condition] = (np.array([late[s] for s in seeds]), np.array([evaluated[s] for s in seeds]))
+    if len(pairs) < 3:
+        return None
+
+    def rho(groups: list[tuple[np.ndarray, np.ndarray]]) -> float:
+        return float(scipy_stats.spearmanr([x.mean() for x, _ in groups], [y.mean() for _, y in groups]).statistic)
+
+    rng = np.random.default_rng(seed)
+    groups = list(pairs.values())
+    draws = []
+    for _ in range(resamples):
+        resampled = []
+        for x, y in groups:
+            pick = rng.integers(0, len(x), len(x))
+            resampled.append((x[pick], y[pick]))
+        draws.append(rho(resampled))
+    draws = np.array(draws)
+    draws = draws[~np.isnan(draws)]  # a draw with every condition tied has no rank order
+    tail = 100 * (1 - confidence) / 2
+    low, high = (np.percentile(draws, [tail, 100 - tail]) if draws.size else (float("nan"),) * 2)
+    verdict = "agrees" if low > 0 else "disagrees" if high < 0 else "inconclusive"
+    return Ranking(data.task, list(pairs), rho(groups), float(low), float(high), verdict)
