@@ -640,8 +640,8 @@ def _population_loop(runs: list[Run], population: Population) -> None:
                 warmup = runs[k].warmup_action()
                 if warmup is not None:
                     actions[k] = warmup
-                guarded(k, lambda: runs[k].check_action(actions[k]))
-            stepping = list(active)
+                guarded(k, lambda: runs[k].check_action(actions[k]))  # a diverged policy stops before it steps
+            stepping = list(active)  # all envs in one EnvBatch step, each member's result stored as collect would
             ended = []
             for k, stepped in zip(stepping, envs.step(actions[stepping], stepping)):
                 if guarded(k, lambda: runs[k].store(actions[k], stepped)):
