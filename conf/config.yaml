@@ -44,4 +44,4 @@ hydra:
         # total_steps too: a larger one extends the run in its folder.
         exclude_keys: [seed, transfer.source, out_dir, torch_threads, quiet, log_every, checkpoint_every,
                        save_replay, agent.device, hydra.launcher.n_jobs, total_steps, population, stop_at,
-                       stop_episodes, stop_metric]
+                       stop_episodes, stop_metric, transfer.zero_shot_episodes]

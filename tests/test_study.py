@@ -32,7 +32,7 @@ from trifinger_mj.study.plan import PLAN_CACHE, RunSpec, build_plan, launch_unit
 from trifinger_mj.study.progress import dry_run_text
 from trifinger_mj.study.run import Runner
 from trifinger_mj.study.schedule import makespan_with_needs
-from trifinger_mj.study.state import eval_state, last_step, run_done, run_state
+from trifinger_mj.study.state import export_problem, finished, eval_state, last_step, run_done, run_state
 
 from test_run_folder import descendants, hold_lock, wait_until_gone
 
@@ -285,6 +285,28 @@ def test_report_only_rebuilds_the_report_from_results_alone(tiny_study, tmp_path
         sorted(p.name for p in (root / "docs" / "images").iterdir())
 
 
+def test_a_seed_added_on_a_fresh_clone_trains_only_that_seed(tiny_study, tmp_path):
+    root, plan, _ = tiny_study
+    shutil.copytree(root / "results", tmp_path / "results")  # a fresh clone: the exported results, no runs/
+    path = variant(tmp_path, "three_seeds", seeds=[0, 1, 2])
+    result = subprocess.run([sys.executable, "-m", "trifinger_mj.study", "--config", str(path), *dirs(tmp_path)],
+                            capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    trained = sorted(p.parent.name + "/" + p.name for p in (tmp_path / "runs").glob("*/seed=*"))
+    assert len(trained) == 3 and all(t.endswith("/seed=2") for t in trained), trained  # its source, scratch, whole
+    grown = build_plan(load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    assert all(finished(grown, r) for r in grown.runs)
+    report = (tmp_path / "docs" / "study_tiny.md").read_text()
+    assert "| 2 | whole | 3 | " in report  # the zero-shot table has the three seeds
+    # an export made with other settings is no result of the plan: it trains again
+    data = yaml.safe_load(TINY.read_text())
+    changed = variant(tmp_path, "changed", overrides=[*data["overrides"], "agent.gamma=0.9"])
+    other = build_plan(load_study(changed), tmp_path / "runs2", tmp_path / "results", tmp_path / "docs")
+    run = next(r for r in other.runs if r.key == "goal/scratch/seed=0")
+    assert "agent.gamma: 0.99 -> 0.9" in export_problem(other, run) and not finished(other, run)
+    assert export_problem(plan, next(r for r in plan.runs if r.key == "goal/scratch/seed=0")) is None
+
+
 def test_single_jobs_are_evaluated_and_exported_as_they_finish(tmp_path):
     # launch: runs (the small study's): fine-tuning waits for its source only, and each run is evaluated and
     # exported right after it trains, so the evaluation phase at the end finds nothing left
@@ -325,7 +347,7 @@ def test_a_killed_run_resumes_where_it_stopped(tmp_path):
     proc.send_signal(signal.SIGTERM)
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 130, out
-    assert not run_done(run) and run_state(run, set()) in ("interrupted", "running")
+    assert not run_done(run) and run_state(plan, run, set()) in ("interrupted", "running")
     stopped_at = last_step(run)
     assert 0 < stopped_at < 3000
     time.sleep(0.1)
@@ -372,7 +394,7 @@ def test_a_rerun_that_finds_a_run_in_use_says_it_is_still_running(tmp_path):
     try:
         result = subprocess.run([sys.executable, "-m", "trifinger_mj.study", "tiny", *dirs(tmp_path),
                                  "--select", run.key], capture_output=True, text=True, timeout=300)
-        assert run_state(run, set()) == "running"
+        assert run_state(plan, run, set()) == "running"
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
@@ -390,16 +412,16 @@ def test_status_counts_a_run_as_running_while_its_lock_is_held_and_resumes_from_
     (run.run_dir / "episodes.csv").write_text("env_step,episode\n1000,40\n1050,42\n")
     agent = SAC(56, 9, SACConfig(device="cpu", hidden_sizes=(32, 32)))
     save(run.run_dir / "checkpoints" / "latest.pt", agent, extra={"loop": {"env_steps": 1000}})
-    assert run_state(run, set()) == "interrupted"
+    assert run_state(plan, run, set()) == "interrupted"
     assert f"{run.key:<32} {run.total_steps:>9,} steps  interrupted at step 1,000: resumes" in \
         dry_run_text(plan, plan.runs)
     holder = hold_lock(run.run_dir)
     try:
-        assert run_state(run, set()) == "running"
+        assert run_state(plan, run, set()) == "running"
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
-    assert run_state(run, set()) == "interrupted"
+    assert run_state(plan, run, set()) == "interrupted"
 
 
 def test_runner_starts_each_job_once_its_dependency_is_done_and_skips_what_waits_on_a_failure(tmp_path, capsys):

@@ -147,7 +147,7 @@ def config_from_dict(cfg: Mapping[str, Any]) -> TrainConfig:
 # run, and where the learning rate falls to lr_final or switch_at is left to split the run evenly, those
 # schedules are spread over the new length from then on.
 RUNTIME_SETTINGS = ("total_steps", "stop_at", "stop_episodes", "stop_metric", "checkpoint_every", "log_every", "save_replay",
-                    "torch_threads", "quiet", "agent.device")
+                    "torch_threads", "quiet", "agent.device", "transfer.zero_shot_episodes")
 
 
 def changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str = "",

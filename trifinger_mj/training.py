@@ -154,9 +154,9 @@ class Run:
             if self.transfer_info["mode"] != "none":
                 self.progress.critic_warmup_until = cfg.learning_starts + config.transfer.critic_warmup
                 self.progress.critic_pretrain_left = config.transfer.critic_pretrain
-                if config.transfer.zero_shot_episodes:
-                    self.transfer_info["zero_shot"] = self._evaluate_agent(config.transfer.zero_shot_episodes,
-                                                                           config.eval.seed)
+            if config.transfer.zero_shot_episodes:  # the agent before any update: loaded, or a fresh one's
+                self.transfer_info["zero_shot"] = self._evaluate_agent(config.transfer.zero_shot_episodes,
+                                                                       config.eval.seed)
             resumed_from = 0
             # A fresh start: whatever an attempt killed before its first checkpoint logged is void.
             shutil.rmtree(self.run_dir / "tb", ignore_errors=True)

@@ -44,7 +44,7 @@ class TransferConfig:
     critic_pretrain: int = 0  # critic-only gradient updates at once before the first update (policy evaluation)
     replay: bool = False  # the source run's replay buffer (checkpoints/replay.pt), relabelled with this reward
     replay_fraction: float | None = 0.5  # share of every batch from the source's buffer; None: uniform over both
-    zero_shot_episodes: int = 100  # evaluate the loaded agent on the target task before any update (0: no)
+    zero_shot_episodes: int = 0  # evaluate the agent (loaded or fresh) on the target task before any update (0: no)
 
     def __post_init__(self) -> None:
         # Types only: whether the source exists and holds a checkpoint is checked before a run trains

@@ -27,6 +27,7 @@ overrides:
   - eval.every=100000      # 10 episodes every 100 k: the presets' 100 episodes would cost 83 k steps each
   - eval.episodes=10
   - save_replay=true       # a preempted job resumes exactly, its replay buffer included
+  - transfer.zero_shot_episodes=100   # every run's jump start: its agent on the target task before any update
 pretrain:
   fixed:                   # until it succeeds: 0.9 on an evaluation and on 100 held-out confirmation episodes
     overrides: [+experiment=paper/pretrain_fixed, stop_at=0.9]

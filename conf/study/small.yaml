@@ -50,6 +50,7 @@ overrides:
   - eval.episodes=10
   - torch_threads=1
   - save_replay=true       # a run stopped mid-way (a sitting ends) resumes exactly, its replay buffer included
+  - transfer.zero_shot_episodes=100   # every run's jump start: its agent on the target task before any update
 pretrain:
   fixed:                   # within-task source: the paper's preliminary task, trained until it succeeds
     overrides: [+experiment=small/pretrain_fixed, stop_at=0.9]

@@ -10,4 +10,4 @@ critic_warmup: 0            # env steps of critic-only updates (actor, temperatu
 critic_pretrain: 0          # critic-only gradient updates at once, before the first regular update
 replay: false               # the source run's replay buffer (checkpoints/replay.pt), relabelled with this reward
 replay_fraction: 0.5        # share of every batch from it (RLPD's symmetric sampling); null: uniform over both
-zero_shot_episodes: 100     # evaluate the loaded agent on the target task before any update (0: no)
+zero_shot_episodes: 0       # evaluate the agent (loaded or fresh) on the target task before any update (0: no)

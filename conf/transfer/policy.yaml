@@ -10,3 +10,4 @@ mode: policy
 replay: true
 temperature: source
 critic_pretrain: 20000
+zero_shot_episodes: 100     # the loaded agent before any update: the jump start

@@ -9,3 +9,4 @@ name: whole
 mode: whole
 replay: true
 critic_warmup: 5000
+zero_shot_episodes: 100     # the loaded agent before any update: the jump start

@@ -5,3 +5,4 @@ defaults:
   - _self_
 name: whole_paper
 mode: whole
+zero_shot_episodes: 100     # the loaded agent before any update: the jump start

@@ -83,6 +83,7 @@ class RunSpec:
     splits: list[str] = field(default_factory=list)
     switches: list[int] = field(default_factory=list)
     strategy: str = "scratch"
+    config: dict[str, Any] = field(default_factory=dict)  # the composed config (config_to_dict), seed aside
 
     @property
     def export_key(self) -> str:
@@ -98,6 +99,7 @@ class Plan:
     runs: list[RunSpec]
     hydra: dict[str, Any]  # what the study needs from the composed hydra config
     cache: dict[str, Any] | None = None  # the composed plan, for --status's cache (written by a study run)
+    exports: dict[str, str | None] = field(default_factory=dict)  # state.export_problem's answers, by run key
 
     def phase(self, name: str) -> list[RunSpec]:
         return [r for r in self.runs if r.phase == name]
@@ -132,10 +134,12 @@ class Plan:
         own config, so a fine-tuning member with source_seed: same starts from its own seed's source."""
         return self.study.population
 
-    def run_overrides(self, run: RunSpec) -> list[str]:
-        """A run's overrides; in a population its condition's (the members' seeds follow the first)."""
+    def run_overrides(self, run: RunSpec, seeds: list[int] | None = None) -> list[str]:
+        """A run's overrides; in a population its condition's, for `seeds` (consecutive; default: the study's):
+        the members' seeds follow the first."""
         if self.pooled(run):
-            members = [f"population={len(self.study.seeds)}", f"seed={min(self.study.seeds)}"]
+            seeds = self.study.seeds if seeds is None else seeds
+            members = [f"population={len(seeds)}", f"seed={min(seeds)}"]
         else:
             members = [f"seed={run.seed}"]
         return [*run.overrides.values(), *members, f"out_dir={_quote(str(self.runs_dir))}"]
@@ -255,6 +259,7 @@ def _compose_plan(plan: Plan, use_cache: bool = False) -> None:
         evals = run.total_steps // info["eval_every"] if info["eval_every"] else 0
         run.train_eval_steps = (evals + 1) * info["eval_episodes"] * run.steps_per_episode
         run.switches = list(info["switches"])
+        run.config = info["config"]
     seen: dict[Path, str] = {}
     for run in plan.runs:
         if run.run_dir in seen:
@@ -272,7 +277,7 @@ def _compose_infos(plan: Plan) -> tuple[dict, dict[str, dict]]:
     from hydra.errors import HydraException
     from omegaconf import OmegaConf
 
-    from trifinger_mj.config import config_from_dict
+    from trifinger_mj.config import config_from_dict, config_to_dict
     from trifinger_mj.train import run_dirname
 
     study = plan.study
@@ -348,6 +353,7 @@ def _compose_infos(plan: Plan) -> tuple[dict, dict[str, dict]]:
                 "eval_every": config.eval.every, "eval_episodes": config.eval.episodes,
                 "switches": list(config.curriculum.switch_points(config.total_steps))
                 if len(config.curriculum.stages) > 1 and not config.curriculum.adaptive else [],
+                "config": config_to_dict(config),
             }
     return hydra_info, infos
 
@@ -371,16 +377,26 @@ def select(plan: Plan, pattern: str | None) -> list[RunSpec]:
 
 
 def launch_units(plan: Plan, runs: list[RunSpec]) -> list[list[RunSpec]]:
-    """What one job trains: a run, or with population: true all seeds of a condition (one process)."""
+    """What one job trains: a run, or with population: true a condition's seeds among `runs` (one process;
+    a population's seeds are consecutive, so seeds 0, 1 and 3 to train are two jobs: 0-1 and 3)."""
     units: dict[tuple, list[RunSpec]] = {}
     for run in runs:
         key = (run.group, run.condition) if plan.pooled(run) else (run.key,)
         units.setdefault(key, []).append(run)
-    return list(units.values())
+    blocks = []
+    for unit in units.values():
+        unit.sort(key=lambda r: r.seed)
+        blocks.append([unit[0]])
+        for run in unit[1:]:
+            if run.seed == blocks[-1][-1].seed + 1:
+                blocks[-1].append(run)
+            else:
+                blocks.append([run])
+    return blocks
 
 
 def _unit_overrides(plan: Plan, unit: list[RunSpec]) -> dict[str, str]:
-    return {text.split("=", 1)[0]: text for text in plan.run_overrides(unit[0])}
+    return {text.split("=", 1)[0]: text for text in plan.run_overrides(unit[0], [r.seed for r in unit])}
 
 
 def sweeps(plan: Plan, runs: list[RunSpec]) -> list[list[RunSpec]]:

@@ -9,7 +9,8 @@ import time
 
 from trifinger_mj.study.plan import Plan, RunSpec, sweeps
 from trifinger_mj.study.schedule import duration, measure_rates, phase_seconds, training_seconds
-from trifinger_mj.study.state import eval_state, last_step, read_state, resume_step, run_done, run_state
+from trifinger_mj.study.state import (eval_state, finished, last_step, read_state, resume_step, run_done,
+                                      run_state)
 
 
 def summary_text(plan: Plan, runs: list[RunSpec] | None = None) -> str:
@@ -25,7 +26,7 @@ def summary_text(plan: Plan, runs: list[RunSpec] | None = None) -> str:
         group = [r for r in runs if r.phase == phase]
         if not group:
             continue
-        states = [run_state(r, running) for r in group]
+        states = [run_state(plan, r, running) for r in group]
         left_steps = sum(max(0, r.total_steps - last_step(r)) for r, s in zip(group, states) if s != "done")
         seconds = phase_seconds(plan, phase, group, rates, remaining=True)
         interrupted = states.count("interrupted")
@@ -68,8 +69,10 @@ def dry_run_text(plan: Plan, runs: list[RunSpec]) -> str:
             continue
         lines.append(f"phase {phase}: {len(group)} runs, {sum(r.total_steps for r in group):,} env steps")
         for run in group:
-            state = run_state(run, running)
-            if state != "done" and run.source is not None and not run_done(run.source):
+            state = run_state(plan, run, running)
+            if state == "done" and not run_done(run):
+                state = f"done: exported to {plan.results_dir / run.export_key}"
+            elif state != "done" and run.source is not None and not run_done(run.source):
                 state = f"blocked until {run.source.key} finishes"
             elif state == "interrupted":
                 step = resume_step(run)
@@ -83,7 +86,7 @@ def dry_run_text(plan: Plan, runs: list[RunSpec]) -> str:
             else:
                 lines.append(f"      {shlex.join(plan.train_command(run))}")
         if study.launch == "sweeps":
-            todo = [r for r in group if not run_done(r)]
+            todo = [r for r in group if not finished(plan, r)]
             for sweep in sweeps(plan, todo):
                 lines.append(f"  sweep of {len(sweep)}: {shlex.join(plan.launch_command(sweep, study.jobs))}")
         lines.append("")

@@ -22,7 +22,7 @@ from trifinger_mj.study.export import export_run, run_export
 from trifinger_mj.study.plan import PLAN_CACHE, Plan, RunSpec, launch_units, sweeps
 from trifinger_mj.study.progress import summary_text
 from trifinger_mj.study.schedule import duration, measure_rates, ordered_units, training_seconds
-from trifinger_mj.study.state import eval_state, read_timings, run_done, trained_steps
+from trifinger_mj.study.state import eval_state, export_problem, finished, read_timings, run_done, trained_steps
 
 
 class Runner:
@@ -131,12 +131,15 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
     study = plan.study
     todo, problems = [], []
     for run in runs:
-        if run.phase not in phases or run_done(run):
+        if run.phase not in phases or finished(plan, run):
             continue
         if run.source is not None and not run_done(run.source) and run.source not in todo:
             problems.append(f"{run.key}: not started, its source {run.source.key} has not finished")
             continue
         todo.append(run)
+        why = export_problem(plan, run)
+        if why not in (None, "not exported"):
+            print(f"{run.key}: {plan.results_dir / run.export_key} {why}: trained again")
     problems += _leave_out_runs_in_use(plan, todo)
     phase = "+".join(phases)
     if not todo:

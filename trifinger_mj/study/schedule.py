@@ -7,7 +7,7 @@ import json
 from dataclasses import dataclass
 
 from trifinger_mj.study.plan import Plan, RunSpec, launch_units, sweeps
-from trifinger_mj.study.state import eval_state, last_step, read_timings, run_done
+from trifinger_mj.study.state import eval_state, finished, last_step, read_timings, run_done
 
 
 @dataclass
@@ -65,7 +65,7 @@ def phase_seconds(plan: Plan, phase: str, runs: list[RunSpec], rates: Rates, rem
     """Estimated wall time of a phase's (remaining) work, scheduled as the study launches it."""
     study, lanes = plan.study, plan.study.jobs
     if phase in ("pretrain", "target"):
-        todo = [r for r in runs if r.phase == phase and not (remaining and run_done(r))]
+        todo = [r for r in runs if r.phase == phase and not (remaining and finished(plan, r))]
         jobs = []
         for unit in launch_units(plan, todo):
             left = sum(max(0, r.total_steps - (last_step(r) if remaining else 0)) for r in unit)
@@ -115,7 +115,7 @@ def training_seconds(plan: Plan, runs: list[RunSpec], rates: Rates, remaining: b
     pass, a fine-tuning job starting when its pre-training ends."""
     if plan.study.launch == "sweeps":
         return sum(phase_seconds(plan, phase, runs, rates, remaining) for phase in ("pretrain", "target"))
-    todo = [r for r in runs if r.phase in ("pretrain", "target") and not (remaining and run_done(r))]
+    todo = [r for r in runs if r.phase in ("pretrain", "target") and not (remaining and finished(plan, r))]
     units = ordered_units(plan, todo, rates)
     index = {r.key: n for n, unit in enumerate(units) for r in unit}
     durations = [rates.startup_s + train_seconds(plan, u[0], rates, sum(

@@ -7,6 +7,8 @@ import json
 import os
 from pathlib import Path
 
+import yaml
+
 from trifinger_mj.lifetime import alive
 from trifinger_mj.run_lock import holder
 from trifinger_mj.study.plan import Plan, RunSpec
@@ -26,6 +28,56 @@ def run_done(run: RunSpec) -> bool:
     """Finished at the study's budget, or before it by its stop rule (stop_at); a run finished at a smaller
     budget is extended when the study reruns."""
     return trained_steps(run) >= max(run.total_steps, 1) or stopped_early(run)
+
+
+# Settings an exported run may differ in from the plan and still be its result: the seed's own.
+PER_SEED_SETTINGS = ("seed", "transfer.source")
+
+
+def export_problem(plan: Plan, run: RunSpec) -> str | None:
+    """Why results/ holds no finished result of `run` as the study now plans it, or None where it does: its
+    budget reached (or its stop rule met), the same settings, and its final evaluation with this study's
+    episodes and seed."""
+    if run.key not in plan.exports:
+        plan.exports[run.key] = _export_problem(plan, run)
+    return plan.exports[run.key]
+
+
+def _export_problem(plan: Plan, run: RunSpec) -> str | None:
+    from trifinger_mj.config import changed_settings, config_from_dict, config_to_dict
+
+    out = plan.results_dir / run.export_key
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+        record = yaml.safe_load((out / "config.yaml").read_text())["config"]
+        exported = config_to_dict(config_from_dict(record))
+    except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError):
+        return "not exported"
+    if summary.get("env_steps", 0) < run.total_steps and not summary.get("stopped"):
+        return f"exported at {summary.get('env_steps', 0):,} of {run.total_steps:,} env steps"
+    changed = [c for c in changed_settings(exported, run.config) if c.split(":")[0] not in PER_SEED_SETTINGS]
+    if changed:
+        return "exported with other settings (" + "; ".join(changed[:3]) + (", ..." if len(changed) > 3 else "") + ")"
+    try:
+        evaluation = json.loads((out / "eval" / "results.json").read_text())
+    except (OSError, ValueError):
+        return "exported without its final evaluation"
+    meta, ev = evaluation.get("meta", {}), plan.study.evaluation
+    if (meta.get("episodes"), meta.get("seed")) != (ev["episodes"], ev["seed"]) or \
+            not set(run.splits) <= set(evaluation.get("splits", {})):
+        return "exported with another final evaluation"
+    return None
+
+
+def finished(plan: Plan, run: RunSpec) -> bool:
+    """Trained in runs/, or exported to results/ as the study plans it (a fresh clone, or seeds added to a
+    study, trains only what is missing). An exported source whose files are not here counts only while no
+    run still to train fine-tunes from it: that run needs the source's checkpoint and replay buffer."""
+    if run_done(run):
+        return True
+    if export_problem(plan, run) is not None:
+        return False
+    return all(finished(plan, r) for r in plan.runs if r.source is run)
 
 
 def stopped_early(run: RunSpec) -> bool:
@@ -64,10 +116,10 @@ def resume_step(run: RunSpec) -> int | None:
         return None
 
 
-def run_state(run: RunSpec, running: set[str]) -> str:
-    """done, running (a process holds its lock, or this study's job trains it), interrupted (resumes from its
-    checkpoint), or left (not started)."""
-    if run_done(run):
+def run_state(plan: Plan, run: RunSpec, running: set[str]) -> str:
+    """done (trained, or exported as planned), running (a process holds its lock, or this study's job trains
+    it), interrupted (resumes from its checkpoint), or left (not started)."""
+    if finished(plan, run):
         return "done"
     if run.key in running or holder(run.run_dir) is not None:
         return "running"
@@ -80,7 +132,7 @@ def eval_state(plan: Plan, run: RunSpec) -> str:
     """done (results.json newer than final.pt, with this study's episodes and seed), stale, left, or waiting
     (the run has not finished)."""
     if not run_done(run):
-        return "waiting"
+        return "done" if finished(plan, run) else "waiting"  # exported, its evaluation with it
     path = run.run_dir / "eval" / "results.json"
     if not path.is_file():
         return "left"
