@@ -32,7 +32,7 @@ from trifinger_mj.study.plan import PLAN_CACHE, RunSpec, build_plan, launch_unit
 from trifinger_mj.study.progress import dry_run_text
 from trifinger_mj.study.run import Runner
 from trifinger_mj.study.schedule import makespan_with_needs
-from trifinger_mj.study.state import export_problem, finished, eval_state, last_step, run_done, run_state
+from trifinger_mj.study.state import export_problem, finished, stale_exports, eval_state, last_step, run_done, run_state
 
 from test_run_folder import descendants, hold_lock, wait_until_gone
 
@@ -304,6 +304,10 @@ def test_a_seed_added_on_a_fresh_clone_trains_only_that_seed(tiny_study, tmp_pat
     other = build_plan(load_study(changed), tmp_path / "runs2", tmp_path / "results", tmp_path / "docs")
     run = next(r for r in other.runs if r.key == "goal/scratch/seed=0")
     assert "agent.gamma: 0.99 -> 0.9" in export_problem(other, run) and not finished(other, run)
+    stale = stale_exports(other)  # and the report leaves them out, naming them
+    assert len(stale) == len(other.runs)
+    text = study_report.build_report(other.study, tmp_path / "results", tmp_path / "docs2", stale).read_text()
+    assert "Left out, exported with other settings than this study file's" in text and "scratch/seed=0" in text
     assert export_problem(plan, next(r for r in plan.runs if r.key == "goal/scratch/seed=0")) is None
 
 

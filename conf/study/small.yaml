@@ -1,7 +1,8 @@
 # The paper's study at laptop scale: python -m trifinger_mj.study small   (--dry-run lists it, --status)
-# Every comparison of Wang and Jin's section 5 on the three target tasks, 3 seeds each, in about 5.5 hours
-# on a 2-core laptop (two one-thread jobs side by side); it resumes, so it may span several sittings. It
-# writes runs/study/small/, results/small/ (kept in the repository) and docs/study.md.
+# Every claim of Wang and Jin's section 5 on the three target tasks, 5 seeds per condition, in about 8 hours
+# on a 2-core laptop (two one-thread jobs side by side); it resumes, so it spans several sittings, and what
+# is already exported to results/small/ counts as done. It writes runs/study/small/, results/small/ (kept in
+# the repository) and docs/study.md.
 #
 # What every run shares (`overrides`), and why:
 # - the quickstart's action interface and learning-rate schedule (task.env.max_target_step=0.03,
@@ -13,28 +14,28 @@
 # - evaluations during training every 10 k steps on 10 episodes of the target task: a target-task curve
 #   for curricula too (their training curve shows the easier stage first).
 #
-# Budgets (env steps) and the wall-time arithmetic, measured on this study's first runs (2026-12-17): a
-# population of 3 seeds in one one-thread process trains about 100 env steps/s per member (300/s per
-# process, evaluations during training included: size/whole took 25 min for its 3 x 150 k), with 2 such
-# processes side by side:
-#   pre-training  fixed push  3 seeds to stop_at=0.9, capped at 600 k (seed 0 stopped at 240 k; budgeted at the cap)
-#                 grasp       3 seeds x 100 k =   300 k   (the paper's tenth of the push grasps nothing here)
-#   target tasks  size 7 + goal 9 + mass 7 = 23 conditions x 3 seeds = 69 runs x 150 k = 10,350 k
-#   training      11,010 k / (2 x 300/s)                                   = about 5 h 05 min
-#   final evaluation 69 x 2 splits + 6 x 1 split, 100 episodes, about 20 s per run = 13 min
-#   total about 5 h 20 min (--dry-run prints the estimate from the same model; --status the time left from
-#   the measured rate). A job starts as soon as what it fine-tunes from has finished, so the other core
-#   trains the baselines and curricula while the fixed push pre-trains. The full run (2026-12-17) took
-#   15-25 min per condition depending on the machine's load: about 3.5-5.5 h straight.
+# Budgets (env steps) and the wall-time arithmetic. A population of 3 seeds in one one-thread process
+# trained about 100 env steps/s per member (300/s per process, evaluations during training included) in
+# this study's first run (2026-12-17), with 2 such processes side by side:
+#   pre-training  fixed push  5 seeds to stop_at=0.9, capped at 600 k (220-240 k in 3 seeds: about 1,200 k)
+#                 grasp       5 seeds x 100 k =   500 k   (the paper's tenth of the push grasps nothing here)
+#   target tasks  size 7 + goal 7 + mass 6 = 20 conditions x 5 seeds = 100 runs x 150 k = 15,000 k
+#   training      16,700 k / (2 x 300/s)                                   = about 7 h 45 min
+#   final evaluation 100 x 2 splits + 10 x 1 split, 100 episodes, about 20 s per run = 20 min
+#   total about 8 h (--dry-run prints its estimate with the fixed push at its cap, so more; --status the
+#   time left from the measured rate). A job starts as soon as what it fine-tunes from has finished, so the
+#   other core trains the baselines and curricula while the fixed push pre-trains.
+# Which conditions: only those a claim names, on the tasks it names them (trifinger_mj/study/claims.py):
+# 2-stage switches at 800 / 1200 / 1800 on task 1, 1200 on task 2, 400 and 800 on task 3.
 # Why 150 k on the target tasks: at 100 k the from-scratch baselines (3 seeds, 100 episodes) reached only
 # 0.01-0.11 on random size, 0.14-0.25 on random goal and 0.10-0.28 on random mass, too near the floor to
-# tell strategies apart; 200 k would not fit the 6 hours. Random size uses the paper's text's range, edges
+# tell strategies apart; 200 k would not fit the 10 hours at 5 seeds. Random size uses the paper's text's range, edges
 # from 3.5 cm (size_advanced_text): with Table 1's 1.5 cm it hardly learned in calibration.
 # Switch points are fractions of the budget: the paper's 800 / 1200 / 1800 and 400 + 1200 of 3 M.
 name: small
-description: every comparison of the paper's section 5 at laptop scale, 3 seeds
-seeds: [0, 1, 2]
-population: true           # one process per condition trains its 3 seeds (population=3); false: a run per seed
+description: every claim of the paper's section 5 at laptop scale, 5 seeds
+seeds: [0, 1, 2, 3, 4]
+population: true           # one process per condition trains its 5 seeds (population=5); false: a run per seed
 # Seed K of a fine-tuning condition starts from seed K of its pre-training run: each seed then replicates
 # the whole pipeline (pre-training and fine-tuning), so a lucky or unlucky source agent cannot decide a
 # verdict alone and the intervals carry the pre-training's spread. Costs 2 more runs per pre-training.

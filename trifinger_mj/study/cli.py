@@ -27,6 +27,7 @@ from trifinger_mj.study.definition import StudyError, load_study, study_path
 from trifinger_mj.study.plan import build_plan, select
 from trifinger_mj.study.progress import dry_run_text, summary_text
 from trifinger_mj.study.run import run_study
+from trifinger_mj.study.state import stale_exports
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,11 +50,12 @@ def main(argv: list[str] | None = None) -> int:
         study = load_study(args.config or study_path(args.name))
         runs_dir = args.runs or Path("runs") / "study" / study.name
         results_dir = args.results or Path("results") / study.name
+        plan = build_plan(study, runs_dir, results_dir, args.docs,
+                          use_cache=args.dry_run or args.status or args.report_only)
         if args.report_only:
-            path = report.build_report(study, results_dir, args.docs)
+            path = report.build_report(study, results_dir, args.docs, stale_exports(plan))
             print(f"report: {path} (from {results_dir})")
             return 0
-        plan = build_plan(study, runs_dir, results_dir, args.docs, use_cache=args.dry_run or args.status)
         runs = select(plan, args.select)
         if args.dry_run:
             print(dry_run_text(plan, runs))

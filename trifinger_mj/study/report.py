@@ -27,18 +27,26 @@ class TaskData:
     runs: dict[str, list[analyze.Run]]  # condition -> runs (exported)
     endpoints: claims.Endpoints
     other_budget: list[str] = field(default_factory=list)  # exported runs of another budget, left out
+    other_settings: list[str] = field(default_factory=list)  # exported with other settings than the plan's
 
 
-def load_task(study, results_dir: Path, task: str) -> TaskData:
+def load_task(study, results_dir: Path, task: str, stale: dict[str, str] | None = None) -> TaskData:
+    """The task's exported runs, less those of another budget and those `stale` names (export key -> why:
+    made with other settings than the study file's)."""
+    stale = stale or {}
     settings = study.report
     folder = Path(results_dir) / task
     runs: dict[str, list[analyze.Run]] = {}
-    other_budget = []
+    other_budget, other_settings = [], []
     wanted = study.tasks[task].total_steps
     if folder.is_dir():
         for run in analyze.find_runs([folder], settings["metric"]):
             cond = study.conditions.get(run.condition)
             if cond is None or (cond.tasks is not None and task not in cond.tasks):
+                continue
+            key = f"{task}/{run.condition}/seed={run.seed}"
+            if key in stale:
+                other_settings.append(f"{run.condition}/seed={run.seed}")
                 continue
             if wanted and run.summary.get("env_steps") != wanted:  # an export from before a budget change
                 steps = run.summary.get("env_steps")
@@ -51,7 +59,7 @@ def load_task(study, results_dir: Path, task: str) -> TaskData:
     lengths = [float(r.summary.get("env_steps") or r.steps[-1]) for g in runs.values() for r in g] or [0.0]
     budget = float(wanted or max(lengths))
     endpoints = claims.task_endpoints(task, runs, settings, budget, settings["baseline"])
-    return TaskData(task, runs, endpoints, sorted(other_budget))
+    return TaskData(task, runs, endpoints, sorted(other_budget), sorted(other_settings))
 
 
 def strategy_members(study, strategy: str, task: str) -> list[str]:
@@ -305,7 +313,10 @@ def setup_lines(study, results_dir: Path, tasks: dict[str, TaskData],
                      + (f", {spec.total_steps:,} env steps" if spec.total_steps else "")
                      + f"; time-to-threshold level {rule}."
                      + (f" Left out, trained to another budget: {', '.join(tasks[task].other_budget)}."
-                        if tasks[task].other_budget else ""))
+                        if tasks[task].other_budget else "")
+                     + (f" Left out, exported with other settings than this study file's (an earlier version "
+                        f"of the study; rerun it to replace them): {', '.join(tasks[task].other_settings)}."
+                        if tasks[task].other_settings else ""))
     lines += [
         f"- Curves: last-step `{s['metric']}` per training episode (exported in bins of episodes); rolling means "
         f"over {s['window']} episodes.",
@@ -399,8 +410,9 @@ def render(study, results_dir: Path, tasks: dict[str, TaskData], pretrain, resul
     return "\n".join(lines)
 
 
-def _load(study, results_dir: Path) -> tuple[dict[str, TaskData], dict[str, list[analyze.Run]]]:
-    tasks = {task: load_task(study, results_dir, task) for task in study.tasks}
+def _load(study, results_dir: Path,
+          stale: dict[str, str] | None = None) -> tuple[dict[str, TaskData], dict[str, list[analyze.Run]]]:
+    tasks = {task: load_task(study, results_dir, task, stale) for task in study.tasks}
     pretrain: dict[str, list[analyze.Run]] = {}
     if (results_dir / "pretrain").is_dir():
         for run in analyze.find_runs([results_dir / "pretrain"], study.report["metric"]):
@@ -413,10 +425,11 @@ def _judge(study, tasks: dict[str, TaskData]) -> list[claims.Judged]:
     return claims.judge_all(judged, {t: d.endpoints for t, d in tasks.items()}, study.conditions, study.report)
 
 
-def build_report(study, results_dir: Path, docs_dir: Path) -> Path:
-    """Write <docs_dir>/<report name>.md and its figures from the exported results; returns the report's path."""
+def build_report(study, results_dir: Path, docs_dir: Path, stale: dict[str, str] | None = None) -> Path:
+    """Write <docs_dir>/<report name>.md and its figures from the exported results, less the `stale` ones
+    (study.state.stale_exports); returns the report's path."""
     results_dir, docs_dir = Path(results_dir), Path(docs_dir)
-    tasks, pretrain = _load(study, results_dir)
+    tasks, pretrain = _load(study, results_dir, stale)
     figs = figures(study, tasks, docs_dir)
     text = render(study, results_dir, tasks, pretrain, _judge(study, tasks), figs)
     path = docs_dir / f"{study.report_name}.md"
@@ -426,7 +439,7 @@ def build_report(study, results_dir: Path, docs_dir: Path) -> Path:
     return path
 
 
-def claim_results(study, results_dir: Path) -> dict[str, claims.Judged]:
+def claim_results(study, results_dir: Path, stale: dict[str, str] | None = None) -> dict[str, claims.Judged]:
     """The judged claims by number (what the report's table shows), for tests and scripts."""
-    tasks, _ = _load(study, Path(results_dir))
+    tasks, _ = _load(study, Path(results_dir), stale)
     return {r.claim.number: r for r in _judge(study, tasks)}

@@ -22,7 +22,8 @@ from trifinger_mj.study.export import export_run, run_export
 from trifinger_mj.study.plan import PLAN_CACHE, Plan, RunSpec, launch_units, sweeps
 from trifinger_mj.study.progress import summary_text
 from trifinger_mj.study.schedule import duration, measure_rates, ordered_units, training_seconds
-from trifinger_mj.study.state import eval_state, export_problem, finished, read_timings, run_done, trained_steps
+from trifinger_mj.study.state import (eval_state, export_problem, finished, read_timings, run_done, stale_exports,
+                                      trained_steps)
 
 
 class Runner:
@@ -372,7 +373,7 @@ def run_study(plan: Plan, runs: list[RunSpec]) -> int:
             runner.phase = "report"
             problems += run_export(plan, plan.runs)
             problems += run_analysis(plan, runner)
-            path = report.build_report(plan.study, plan.results_dir, plan.docs_dir)
+            path = report.build_report(plan.study, plan.results_dir, plan.docs_dir, stale_exports(plan))
             print(f"report: {path}")
         print(summary_text(plan, runs), flush=True)
     finally:

@@ -58,6 +58,8 @@ def _export_problem(plan: Plan, run: RunSpec) -> str | None:
     changed = [c for c in changed_settings(exported, run.config) if c.split(":")[0] not in PER_SEED_SETTINGS]
     if changed:
         return "exported with other settings (" + "; ".join(changed[:3]) + (", ..." if len(changed) > 3 else "") + ")"
+    if run.config.get("transfer", {}).get("zero_shot_episodes") and "zero_shot" not in summary.get("transfer", {}):
+        return "exported without its zero-shot evaluation"
     try:
         evaluation = json.loads((out / "eval" / "results.json").read_text())
     except (OSError, ValueError):
@@ -67,6 +69,13 @@ def _export_problem(plan: Plan, run: RunSpec) -> str | None:
             not set(run.splits) <= set(evaluation.get("splits", {})):
         return "exported with another final evaluation"
     return None
+
+
+def stale_exports(plan: Plan) -> dict[str, str]:
+    """The exported runs made with other settings than the plan's, by export key, with why: the report
+    leaves them out (they answer another experiment)."""
+    problems = {r.export_key: export_problem(plan, r) for r in plan.runs}
+    return {key: why for key, why in problems.items() if why and why.startswith("exported with other settings")}
 
 
 def finished(plan: Plan, run: RunSpec) -> bool:
