@@ -319,3 +319,56 @@ def test_stop_metric_is_checked_against_the_task():
         tiny_config(stop_metric="return_mean")
     tiny_config(task=tiny_task("grasp", task="grasp", reward=None), eval=EvalConfig(every=100), stop_at=0.5,
                 stop_metric="grasp_success_mean")
+
+
+@pytest.mark.parametrize("capacity, steps", [(1000, 230), (100, 230), (100, 237)])  # wrapped; mid-episode end
+def test_n_step_returns_are_relabelled_from_the_observations(capacity, steps):
+    """A 3-step buffer filled under one reward and relabelled with another equals one filled under the other
+    from the start: over episode ends, a ring that wrapped and a run that stopped mid-episode."""
+    rng = np.random.default_rng(3)
+    transitions, obs = [], rng.normal(size=4).astype(np.float32)
+    for t in range(steps):  # 25-step episodes, each from a fresh first observation
+        nxt = rng.normal(size=4).astype(np.float32)
+        transitions.append((obs, nxt, (t + 1) % 25 == 0))
+        obs = rng.normal(size=4).astype(np.float32) if transitions[-1][2] else nxt
+
+    def paid_a(o, n):
+        return (o[..., 0] - n[..., 1]).astype(np.float32)
+
+    def paid_b(o, n):
+        return (np.abs(n - o).sum(-1) * 2.0).astype(np.float32)
+
+    buffers = {}
+    for name, reward in (("a", paid_a), ("b", paid_b)):
+        buffer = ReplayBuffer(capacity, 4, 2, seed=0, n_step=3, gamma=0.9)
+        for o, nxt, truncated in transitions:
+            buffer.add(o, np.zeros(2, np.float32), reward(o, nxt), nxt, False, truncated)
+        buffers[name] = buffer.state_dict()
+    from trifinger_mj.transfer import relabel_n_step
+
+    got = relabel_n_step(buffers["a"], paid_b)
+    np.testing.assert_allclose(got, buffers["b"]["rewards"].numpy(), rtol=1e-5, atol=1e-5)
+    assert not np.allclose(got, buffers["a"]["rewards"].numpy())
+    shuffled = dict(buffers["a"], obs=buffers["a"]["obs"].flip(0))  # rows out of their episodes' order
+    with pytest.raises(ValueError, match="not in the order"):
+        relabel_n_step(shuffled, paid_b)
+
+
+def test_a_run_relabels_an_n_step_grasp_source_for_the_push(tmp_path):
+    """Across tasks with 3-step returns: the grasp source's rows, stored episode after episode with resets
+    between, are relabelled with the push's reward in a real run."""
+    agent = dataclasses.replace(TINY_AGENT, n_step=3)
+    train(tiny_config(task=tiny_task("grasp", task="grasp", reward=None), agent=agent, save_replay=True,
+                      total_steps=260), tmp_path / "grasp")  # stops mid-episode: rows wait in the window
+    transfer = TransferConfig("whole", str(tmp_path / "grasp"), replay=True)
+    run = Run(tiny_config(task=tiny_task("goal"), agent=agent, transfer=transfer), tmp_path / "push")
+    run.run_dir.mkdir()
+    run.start()
+    state = torch.load(tmp_path / "grasp" / "checkpoints" / "replay.pt", weights_only=True)
+    assert state["n_step"] == 3 and len(state["window"]["obs"])
+    from trifinger_mj.transfer import relabel_n_step
+
+    np.testing.assert_allclose(run.sampler.offline.rewards.numpy(), relabel_n_step(state, run.env.rewards_of),
+                               rtol=1e-5, atol=1e-5)
+    assert not np.allclose(run.sampler.offline.rewards.numpy(), state["rewards"].numpy())
+    run.close()

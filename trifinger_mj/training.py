@@ -210,10 +210,7 @@ class Run:
                              f"{source['agent']['timeout_as_terminal']}, this run with {config.agent.timeout_as_terminal}; "
                              "its stored transitions would bootstrap differently: set transfer.replay=false")
         same_reward = all(source["task"]["env"].get(k) == config.task.env.get(k) for k in ("task", "reward"))
-        source_n_step = source["agent"].get("n_step", 1)
-        if not same_reward and source_n_step > 1:
-            raise ValueError(f"transfer.replay: the source {checkpoint} stored {source_n_step}-step returns of another "
-                             "reward, which cannot be recomputed from its observations: set transfer.replay=false")
+        # Its rows may hold other n-step returns than this run's: each row's done carries its own discount.
         seed = int(np.random.SeedSequence([config.seed, 2]).generate_state(1)[0])
         return load_source_replay(checkpoint, self.agent.device, None if same_reward else self.env.rewards_of, seed)
 

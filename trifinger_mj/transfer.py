@@ -151,6 +151,53 @@ def load_source_replay(checkpoint: str | Path, device: torch.device | str,
     buffer = ReplayBuffer(size, obs_dim, act_dim, device, seed=seed)  # its dones come with the state
     buffer.load_state_dict(state)
     if relabel is not None:
-        buffer.rewards[:] = torch.as_tensor(relabel(buffer.obs.cpu().numpy(), buffer.next_obs.cpu().numpy()),
-                                            dtype=torch.float32, device=buffer.device)
+        if state.get("n_step", 1) > 1:
+            try:
+                rewards = relabel_n_step(state, relabel)
+            except ValueError as err:
+                raise ValueError(f"{path}: {err}; set transfer.replay=false") from None
+        else:
+            rewards = relabel(buffer.obs.cpu().numpy(), buffer.next_obs.cpu().numpy())
+        buffer.rewards[:] = torch.as_tensor(rewards, dtype=torch.float32, device=buffer.device)
     return buffer
+
+
+def relabel_n_step(state: dict, relabel: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
+    """The n-step returns of a saved buffer (ReplayBuffer.state_dict) under another reward, in its row order.
+
+    A row holds s_t, a_t, the return over its k steps and s_(t+k), not the steps between; but rows are stored
+    in the order their episodes ran (k < n only at an episode's end, the last row with k = 1), so s_(t+1)
+    is the next row's observation, or the waiting window's after the newest row, and each step's reward can
+    be recomputed from the observations. Checked: every row's s_(t+k) must be the observation k rows on.
+    """
+    n, gamma = int(state["n_step"]), float(state["gamma"])
+    size, pos, capacity = int(state["size"]), int(state["pos"]), int(state["capacity"])
+    order = np.r_[pos:size, 0:pos] if size == capacity else np.arange(size)  # oldest first
+    obs, next_obs, dones = (state[name].numpy()[order] for name in ("obs", "next_obs", "dones"))
+    if np.any(dones >= 1.0):
+        raise ValueError("its n-step rows hold terminal transitions, whose step count cannot be read back")
+    steps = np.rint(np.log1p(-dones) / np.log(gamma)).astype(int) + 1  # dones = 1 - gamma^(k - 1)
+    # The observations that follow the rows: theirs, then those of the transitions still waiting in the window
+    # (a run stopped mid-episode) and the last of those's next observation.
+    window = state.get("window") or {}
+    waiting = [window[k].numpy() for k in ("obs", "next_obs")] if len(window.get("obs", ())) else [obs[:0]] * 2
+    later = np.concatenate([obs, waiting[0], waiting[1][-1:]])
+    # s_(t+k) is the observation k rows on, or, where the episode ended at the row k - 1 on, that row's s'.
+    last = np.arange(size) + steps - 1
+    if last.max(initial=0) >= len(later) - 1:
+        raise ValueError("its newest rows need steps that are not in it, so their steps cannot be recovered")
+    ends = (last < size) & (steps[np.minimum(last, size - 1)] == 1)
+    reached = np.where(ends[:, None], next_obs[np.minimum(last, size - 1)], later[last + 1])
+    if not np.array_equal(reached, next_obs):
+        raise ValueError("its rows are not in the order their episodes ran, so their steps cannot be recovered")
+    # Each step's reward, the waiting ones included: a row's s_(t+1) is the next row's (its own s' at k = 1).
+    row_next = np.where((steps == 1)[:, None], next_obs, later[np.minimum(np.arange(size) + 1, len(later) - 1)])
+    step_rewards = np.asarray(relabel(np.concatenate([obs, waiting[0]]), np.concatenate([row_next, waiting[1]])),
+                              dtype=np.float64)
+    returns = np.zeros(size)
+    for j in range(n):  # row i's return: sum over j < k_i of gamma^j r_(i + j)
+        use = j < steps
+        returns[use] += gamma ** j * step_rewards[np.arange(size)[use] + j]
+    out = np.empty(size)
+    out[order] = returns
+    return out
