@@ -19,6 +19,7 @@ Endpoints, per seed (the exported runs of trifinger_mj.analyze; spans in env ste
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -287,14 +288,14 @@ def compare(data: Endpoints, endpoint: str, a: str, b: str | None, paired: bool,
     vb = data.of(b, endpoint)
     if not va or not vb:
         return None
-    lower = endpoint in LOWER_IS_BETTER
     common = sorted(set(va) & set(vb))
     if paired and len(common) >= 2:
-        x, y = [va[s] for s in common], [vb[s] for s in common]
-        comparison = stats.paired(y, x) if lower else stats.paired(x, y)
+        comparison = stats.paired([va[s] for s in common], [vb[s] for s in common])
     else:
-        x, y = list(va.values()), list(vb.values())
-        comparison = stats.welch(y, x) if lower else stats.welch(x, y)
+        comparison = stats.welch(list(va.values()), list(vb.values()))
+    if endpoint in LOWER_IS_BETTER:  # the gain is b - a: the steps or the drop a saves
+        comparison = dataclasses.replace(comparison, effect=-comparison.effect, low=-comparison.high,
+                                         high=-comparison.low)
     reference = abs(float(np.mean(list(vb.values()))))
     reached = {}
     if endpoint == "ttt":

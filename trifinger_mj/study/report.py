@@ -194,9 +194,8 @@ def result_text(result: claims.Result) -> tuple[str, str, str, str]:
         compared = f"{label}: {result.a} {_value(e, c.mean_a)} (n = {c.n_a}; level before {result.reference:.3f})"
     else:
         reached = f" (reached {result.reached[result.a]}, {result.reached[result.b]})" if result.reached else ""
-        compared = (f"{label}: {result.a} {_value(e, c.mean_a if e not in claims.LOWER_IS_BETTER else c.mean_b)} vs "
-                    f"{result.b} {_value(e, c.mean_b if e not in claims.LOWER_IS_BETTER else c.mean_a)}"
-                    f"{reached} (n = {c.n_a}, {c.n_b})")
+        compared = f"{label}: {result.a} {_value(e, c.mean_a)} vs {result.b} {_value(e, c.mean_b)}{reached} " \
+                   f"(n = {c.n_a}, {c.n_b})"
     relative = "" if not result.reference or math.isnan(c.effect) else f" ({100 * c.effect / result.reference:+.0f} %)"
     interval = "" if math.isnan(c.low) else f" [{_value(e, c.low, True)}, {_value(e, c.high, True)}]"
     effect = f"{_value(e, c.effect, True)}{interval}{relative}; m = {_value(e, result.margin)}"
