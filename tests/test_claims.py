@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from trifinger_mj import stats
+from trifinger_mj import analyze, stats
 from trifinger_mj.paths import data_dir
 from trifinger_mj.study import claims
 from trifinger_mj.study import report as study_report
@@ -164,10 +164,36 @@ def _result(lo: float, hi: float, margin: float = 0.1) -> claims.Result:
     ("not_worse", -0.05, 0.2, "agrees"), ("not_worse", -0.4, -0.15, "disagrees"),
     ("not_worse", -0.2, 0.0, "inconclusive"),
     ("drops", 0.05, 0.3, "agrees"), ("drops", -0.05, 0.05, "disagrees"), ("no_drop", -0.05, 0.05, "agrees"),
-    ("no_drop", 0.2, 0.4, "disagrees"),
+    ("no_drop", 0.2, 0.4, "disagrees"), ("no_drop", -0.4, -0.2, "agrees"), ("no_drop", -0.1, 0.3, "inconclusive"),
 ])
 def test_verdict_rules(kind, lo, hi, expected):
     assert claims.verdict(kind, _result(lo, hi)) == expected
+
+
+def test_a_time_to_threshold_neither_condition_reached_is_no_measurement():
+    """Every seed of both never reaches the threshold: all count as the budget, a zero difference by
+    construction, which must not decide "faster" (disagrees) or "no gain" (agrees)."""
+    data = claims.Endpoints("goal", 1000.0, 0.5)
+    for name in ("whole", "scratch"):
+        data.values[name] = {seed: {"ttt": 1000.0} for seed in range(5)}
+        data.reached[name] = {seed: False for seed in range(5)}
+    result = claims.compare(data, "ttt", "whole", "scratch", paired=False, relative_margin=0.2)
+    assert result.reached == {"whole": "0/5", "scratch": "0/5"}
+    assert claims.verdict("better", result) == claims.verdict("no_gain", result) == "inconclusive"
+    data.reached["scratch"][0] = True  # one seed reached at the budget's end: a measurement, if a poor one
+    result = claims.compare(data, "ttt", "whole", "scratch", paired=False, relative_margin=0.2)
+    assert claims.verdict("no_gain", result) == "agrees"
+
+
+def test_a_run_without_a_switch_has_no_drop():
+    """A condition that never switched has no drop to judge; a drop of 0 would make "no drop" agree."""
+    steps = np.arange(1, 101) * 100.0
+    run = analyze.Run(Path("scratch"), "scratch", 0, steps, np.full(100, 0.5), np.zeros(100), steps)
+    settings = yaml.safe_load(SMALL.read_text())["report"]
+    endpoints = claims.run_endpoints(run, settings, 10_000.0)
+    assert "late" in endpoints and "drop" not in endpoints and "first_drop" not in endpoints
+    data = claims.Endpoints("mass", 10_000.0, None, {"scratch": {0: endpoints, 1: endpoints}})
+    assert claims.compare(data, "drop", "scratch", None, paired=False, relative_margin=0.2) is None
 
 
 def test_every_claim_names_conditions_of_the_small_study():

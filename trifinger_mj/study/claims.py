@@ -14,7 +14,9 @@ Endpoints, per seed (the exported runs of trifinger_mj.analyze; spans in env ste
 - early_eval: the mean of the evaluations during training (always on the target task) up to early_fraction x B;
 - in, ood: the final evaluation's fractional success (held-out episodes);
 - drop: the curve's mean over drop_span env steps before a curriculum's switch into the target task minus its
-  mean over drop_span after it (lower is better; 0 without a switch); first_drop: the same at its first switch.
+  mean over drop_span after it (lower is better; none without a switch, so that a claim on a condition that
+  never switched is not run rather than judged on a drop of 0 by construction); first_drop: the same at its
+  first switch.
 """
 
 from __future__ import annotations
@@ -48,8 +50,9 @@ RULES = {
     # one condition's drop at a switch, m relative to its level before the switch
     "drops": "agrees if the interval of the drop lies above 0; disagrees if it lies below 0 or within (-m, +m); "
              "else inconclusive",
-    "no_drop": "agrees if the interval of the drop lies within (-m, +m); disagrees if it lies above 0; else "
-               "inconclusive",
+    # one-sided: a level that rises after the switch is no drop
+    "no_drop": "agrees if the interval of the drop lies below +m (any drop is smaller than the margin); disagrees "
+               "if it lies above 0; else inconclusive",
 }
 
 
@@ -216,7 +219,6 @@ def run_endpoints(run: analyze.Run, settings: dict[str, Any], budget: float) -> 
     for split in ("in", "ood"):
         if split in run.evaluation:
             out[split] = float(run.evaluation[split]["fractional_success_mean"])
-    out["drop"] = out["first_drop"] = 0.0  # no switch, no drop
     for name, switch in (("first_drop", run.switches[:1]), ("drop", run.switches[-1:])):
         if switch:
             before, after, _ = metrics.switch_drop(run.steps, run.values, switch[0], float(settings["drop_span"]),
@@ -299,9 +301,12 @@ def compare(data: Endpoints, endpoint: str, a: str, b: str | None, paired: bool,
     reference = abs(float(np.mean(list(vb.values()))))
     reached = {}
     if endpoint == "ttt":
-        for name in (a, b):
-            hits = [data.reached.get(name, {}).get(s, False) for s in data.of(name, "ttt")]
-            reached[name] = f"{sum(hits)}/{len(hits)}"
+        hits = {name: [data.reached.get(name, {}).get(s, False) for s in data.of(name, "ttt")] for name in (a, b)}
+        reached = {name: f"{sum(h)}/{len(h)}" for name, h in hits.items()}
+        if not any(hits[a]) and not any(hits[b]):
+            # every seed of both counts as the budget: the zero difference is the censoring's, not a measure
+            nan = float("nan")
+            comparison = dataclasses.replace(comparison, low=nan, high=nan, p=nan, detectable=nan)
     return Result(endpoint, a, b, comparison, relative_margin * reference, reference, reached)
 
 
@@ -313,7 +318,9 @@ def verdict(kind: str, result: Result) -> str:
         return "agrees" if lo > 0 else "disagrees" if hi < 0 or (-m < lo and hi < m) else "inconclusive"
     if kind == "no_gain":
         return "agrees" if hi < m else "disagrees" if lo > 0 else "inconclusive"
-    if kind in ("matches", "no_drop"):
+    if kind == "no_drop":
+        return "agrees" if hi < m else "disagrees" if lo > 0 else "inconclusive"
+    if kind == "matches":
         return "agrees" if -m < lo and hi < m else "disagrees" if lo > 0 or hi < 0 else "inconclusive"
     if kind == "not_worse":
         return "agrees" if lo > -m else "disagrees" if hi < 0 else "inconclusive"
