@@ -167,6 +167,67 @@ def test_dry_run_lists_everything_and_changes_nothing(tmp_path, capsys, monkeypa
     assert "estimated total wall time" in out
 
 
+def _export(plan, run, env_steps=None, source_steps=None, source_folder=None, gamma=None) -> None:
+    """A run's export in results/ as export_run writes it (the files export_problem reads)."""
+    out = plan.results_dir / run.export_key
+    (out / "eval").mkdir(parents=True, exist_ok=True)
+    transfer = {"mode": run.config["transfer"]["mode"]}
+    if run.config["transfer"]["zero_shot_episodes"]:
+        transfer["zero_shot"] = {"fractional_success_mean": 0.1, "success_mean": 0.0, "episodes": 100.0}
+    if run.source is not None:
+        folder = source_folder or run.source.run_dir.parent.name
+        transfer["checkpoint"] = f"runs/{folder}/seed={run.source.seed}/checkpoints/final.pt"
+        transfer["source_env_steps"] = run.source.total_steps if source_steps is None else source_steps
+    summary = {"env_steps": run.total_steps if env_steps is None else env_steps, "stopped": None,
+               "transfer": transfer}
+    (out / "summary.json").write_text(json.dumps(summary))
+    config = json.loads(json.dumps(run.config))
+    if gamma is not None:
+        config["agent"]["gamma"] = gamma
+    (out / "config.yaml").write_text(yaml.safe_dump({"run": {"key": run.key}, "config": config}))
+    ev = plan.study.evaluation
+    (out / "eval" / "results.json").write_text(json.dumps(
+        {"meta": {"episodes": ev["episodes"], "seed": ev["seed"]}, "splits": {s: {} for s in run.splits}}))
+
+
+def test_exports_count_as_done_only_as_planned(tmp_path):
+    """An export counts as done only at the plan's budget, and a fine-tuning run's only if it fine-tuned
+    from the source agent the plan names: total_steps and transfer.source are not compared as settings."""
+    plan = build_plan(load_study(TINY), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    runs = {r.key: r for r in plan.runs}
+
+    def asked(key):  # export_problem as a new study process asks it (its answers are kept per process)
+        plan.exports.clear()
+        return export_problem(plan, runs[key])
+
+    for run in plan.runs:
+        _export(plan, run)
+    assert all(asked(r.key) is None and finished(plan, r) for r in plan.runs) and stale_exports(plan) == {}
+    # trained past the budget (an export from before the budget was lowered): the report leaves it out
+    # (load_task), so it must not count as done either
+    _export(plan, runs["goal/scratch/seed=0"], env_steps=225)
+    assert asked("goal/scratch/seed=0") == "exported at 225 of 200 env steps"
+    assert not finished(plan, runs["goal/scratch/seed=0"])
+    _export(plan, runs["goal/scratch/seed=0"])
+    # fine-tuned from a source of another length, or from another source folder (other pre-training settings)
+    _export(plan, runs["goal/whole/seed=0"], source_steps=100)
+    _export(plan, runs["goal/whole/seed=1"], source_folder="+experiment=small_pretrain_fixed,agent.gamma=0.9")
+    assert "a source of 100 env steps" in asked("goal/whole/seed=0") and not finished(plan, runs["goal/whole/seed=0"])
+    assert "agent.gamma=0.9/seed=1, not pretrain/fixed/seed=1" in asked("goal/whole/seed=1")
+    assert set(stale_exports(plan)) == {"goal/whole/seed=0", "goal/whole/seed=1"}  # the report leaves them out
+    # a source exported with other settings: what was fine-tuned from it was too
+    _export(plan, runs["goal/whole/seed=0"])
+    _export(plan, runs["goal/whole/seed=1"])
+    _export(plan, runs["pretrain/fixed/seed=0"], gamma=0.9)
+    assert "from its source" in asked("goal/whole/seed=0") and "agent.gamma" in asked("goal/whole/seed=0")
+    assert asked("goal/whole/seed=1") is None
+    # exports replaced since they were first asked about (trained again in this study process): the report's
+    # list of stale exports is asked afresh
+    assert export_problem(plan, runs["pretrain/fixed/seed=0"]) is not None  # the answer kept
+    _export(plan, runs["pretrain/fixed/seed=0"])
+    assert stale_exports(plan) == {}
+
+
 @pytest.mark.parametrize("change, message", [
     ({"tasks": {"sizes": {}}}, "unknown task 'sizes'"),
     ({"conditions": {"scratch": {"overrides": ["+experiment=small/baseline"]},

@@ -53,13 +53,20 @@ def _export_problem(plan: Plan, run: RunSpec) -> str | None:
         exported = config_to_dict(config_from_dict(record))
     except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError):
         return "not exported"
-    if summary.get("env_steps", 0) < run.total_steps and not summary.get("stopped"):
-        return f"exported at {summary.get('env_steps', 0):,} of {run.total_steps:,} env steps"
+    steps = summary.get("env_steps", 0)
+    # total_steps is a run-time setting to changed_settings (a run may be extended), so the budget is checked
+    # here: exactly the plan's, as the report wants it (load_task), or less where the stop rule ended it
+    if steps != run.total_steps and not (summary.get("stopped") and steps < run.total_steps):
+        return f"exported at {steps:,} of {run.total_steps:,} env steps"
     changed = [c for c in changed_settings(exported, run.config) if c.split(":")[0] not in PER_SEED_SETTINGS]
     if changed:
         return "exported with other settings (" + "; ".join(changed[:3]) + (", ..." if len(changed) > 3 else "") + ")"
     if run.config.get("transfer", {}).get("zero_shot_episodes") and "zero_shot" not in summary.get("transfer", {}):
         return "exported without its zero-shot evaluation"
+    if run.source is not None:  # transfer.source is per seed above: the source agent is checked here
+        problem = _source_problem(plan, run, summary.get("transfer", {}))
+        if problem:
+            return problem
     try:
         evaluation = json.loads((out / "eval" / "results.json").read_text())
     except (OSError, ValueError):
@@ -71,9 +78,37 @@ def _export_problem(plan: Plan, run: RunSpec) -> str | None:
     return None
 
 
+def _source_problem(plan: Plan, run: RunSpec, transfer: dict) -> str | None:
+    """Why a fine-tuning run's export was not fine-tuned from the source agent the plan names (its folder,
+    its length), or None. The source is the one trained in runs/, else the one exported as planned."""
+    source = run.source
+    if run_done(source):
+        source_steps = trained_steps(source)
+    else:
+        problem = export_problem(plan, source)
+        if problem is not None:
+            other = problem.startswith("exported with other settings")
+            return ("exported with other settings (from its source, " if other else
+                    f"exported, but its source is not done ({source.key}: ") + problem + ")"
+        try:
+            source_steps = json.loads((plan.results_dir / source.export_key / "summary.json").read_text())["env_steps"]
+        except (OSError, ValueError, KeyError):
+            return f"exported, but its source {source.key} has no summary"
+    checkpoint = Path(str(transfer.get("checkpoint", "")))  # <runs>/<source folder>/seed=K/checkpoints/final.pt
+    folder = (checkpoint.parents[2].name, checkpoint.parents[1].name) if len(checkpoint.parts) >= 4 else None
+    if folder is not None and folder != (source.run_dir.parent.name, source.run_dir.name):
+        return f"exported with other settings (fine-tuned from {folder[0]}/{folder[1]}, not {source.key})"
+    if transfer.get("source_env_steps") != source_steps:
+        return (f"exported with other settings (fine-tuned from a source of {transfer.get('source_env_steps')} "
+                f"env steps; {source.key} has {source_steps:,})")
+    return None
+
+
 def stale_exports(plan: Plan) -> dict[str, str]:
     """The exported runs made with other settings than the plan's, by export key, with why: the report
-    leaves them out (they answer another experiment)."""
+    leaves them out (they answer another experiment). Asked afresh: runs trained again since export_problem
+    was first asked have replaced their exports."""
+    plan.exports.clear()
     problems = {r.export_key: export_problem(plan, r) for r in plan.runs}
     return {key: why for key, why in problems.items() if why and why.startswith("exported with other settings")}
 
