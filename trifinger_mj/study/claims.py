@@ -178,6 +178,8 @@ CLAIMS = [
     _c("47", "mass", "5.3", "... out of distribution.", "better", "ood", "policy", "three_stage"),
     _c("48", "mass", "5.3", "The 2-stage curriculum (400) generalizes at least as well as the baseline on task 3.",
        "not_worse", "ood", "two_stage_400", "scratch"),
+    _c("49", "mass", "5.3", "... and so does the 3-stage curriculum (\"all the transfer learning methods\", task 2 "
+       "aside).", "not_worse", "ood", "three_stage", "scratch", [("in", "three_stage", "scratch")]),
 ]
 
 
