@@ -180,7 +180,8 @@ def test_a_time_to_threshold_neither_condition_reached_is_no_measurement():
     result = claims.compare(data, "ttt", "whole", "scratch", paired=False, relative_margin=0.2)
     assert result.reached == {"whole": "0/5", "scratch": "0/5"}
     assert claims.verdict("better", result) == claims.verdict("no_gain", result) == "inconclusive"
-    data.reached["scratch"][0] = True  # one seed reached at the budget's end: a measurement, if a poor one
+    data.reached["scratch"][0] = True  # one seed reached near the budget's end: a measurement, if a poor one
+    data.values["scratch"][0]["ttt"] = 990.0
     result = claims.compare(data, "ttt", "whole", "scratch", paired=False, relative_margin=0.2)
     assert claims.verdict("no_gain", result) == "agrees"
 

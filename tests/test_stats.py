@@ -41,8 +41,8 @@ def test_one_sample_matches_scipy():
 
 
 def test_degenerate_groups():
-    exact = stats.welch([0.2, 0.2, 0.2], [0.1, 0.1])  # no spread: the effect is exact
-    assert (exact.low, exact.high, exact.p, exact.detectable) == (pytest.approx(0.1), pytest.approx(0.1), 0.0, 0.0)
+    flat = stats.welch([0.2, 0.2, 0.2], [0.1, 0.1])  # no spread at all: a floor or a cap, no interval
+    assert flat.effect == pytest.approx(0.1) and math.isnan(flat.low) and math.isnan(flat.p)
     one_seed = stats.welch([0.5], [0.1, 0.3])  # one seed: no interval rather than a false one
     assert one_seed.effect == pytest.approx(0.3) and math.isnan(one_seed.low) and math.isnan(one_seed.p)
 

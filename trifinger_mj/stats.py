@@ -42,9 +42,9 @@ def _from_t(test: str, effect: float, se: float, df: float, n_a: int, n_b: int, 
     if not math.isfinite(df) or df <= 0:  # a group of one seed: no spread to judge the effect by
         nan = float("nan")
         return Comparison(test, effect, nan, nan, nan, nan, nan, nan, n_a, n_b, mean_a, mean_b)
-    if se < 1e-12:  # every seed alike in both groups (up to rounding): the effect is exact
-        return Comparison(test, effect, effect, effect, 0.0 if effect else 1.0, 0.0, 0.0, df, n_a, n_b, mean_a,
-                          mean_b)
+    if se < 1e-12:  # every seed alike (up to rounding): at a handful of seeds a floor or a cap, not certainty
+        nan = float("nan")
+        return Comparison(test, effect, nan, nan, nan, nan, 0.0, df, n_a, n_b, mean_a, mean_b)
     critical = float(scipy_stats.t.ppf(0.5 + confidence / 2, df))
     p = float(2 * scipy_stats.t.sf(abs(effect) / se, df))
     detectable = (critical + float(scipy_stats.t.ppf(power, df))) * se

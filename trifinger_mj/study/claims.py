@@ -47,6 +47,9 @@ RULES = {
     "matches": "agrees if the interval lies within (-m, +m); disagrees if it excludes 0 and is not within the "
                "margin; else inconclusive",
     "not_worse": "agrees if the interval lies above -m; disagrees if it lies below 0; else inconclusive",
+    # a small gain the paper calls slight: an effect within the margin does not contradict it
+    "slightly_better": "agrees if the interval of the gain lies above 0; disagrees if it lies below 0; else "
+                       "inconclusive",
     # one condition's drop at a switch, m relative to its level before the switch
     "drops": "agrees if the interval of the drop lies above 0; disagrees if it lies below 0 or within (-m, +m); "
              "else inconclusive",
@@ -102,7 +105,8 @@ CLAIMS = [
        "policy", "scratch", [("jump", "policy", "scratch"), ("ttt", "policy", "scratch")]),
     _c("8", "mass", "5.1.1", "On task 3 (mass hidden) policy-only transfer does better than whole-model transfer.",
        "better", "late", "policy", "whole"),
-    _c("9", "mass", "5.1.1", "... and slightly better than the baseline.", "better", "late", "policy", "scratch"),
+    _c("9", "mass", "5.1.1", "... and slightly better than the baseline.", "slightly_better", "late", "policy",
+       "scratch"),
     _c("10", "mass", "5.1.1", "On task 3 whole-model transfer gives a jump start ...", "better", "jump", "whole",
        "scratch"),
     _c("11", "mass", "5.1.1", "... then oscillates and ends below the baseline.", "better", "late", "scratch",
@@ -112,7 +116,7 @@ CLAIMS = [
        "within-task whole-model fine-tuning on task 2.", "matches", "late", "across_whole", "whole",
        [("ttt", "across_whole", "whole")]),
     _c("13", "goal", "5.1.2", "The same holds for policy-only fine-tuning.", "matches", "late", "across_policy",
-       "policy"),
+       "policy", note="the paper says it of across-task fine-tuning in general; this row extends it to policy-only"),
     # 5.2 curricula, task 1 (Figs 9-11)
     _c("14", "size", "5.2", "The 3-stage curriculum boosts learning early on task 1 ...", "better", "early_eval",
        "three_stage", "scratch", note="on the evaluations during training, which are on the target task"),
@@ -131,7 +135,7 @@ CLAIMS = [
        "better", "late", "whole", "scratch"),
     _c("22", "size", "5.2", "... the 3-stage curriculum.", "better", "late", "three_stage", "scratch"),
     _c("23", "size", "5.2", "... the 2-stage curriculum (switch at 1200).", "better", "late", "two_stage_middle",
-       "scratch"),
+       "scratch", [("ttt", "two_stage_middle", "scratch")]),
     _c("24", "size", "5.2", "The 2-stage curriculum (1200) is the best strategy on task 1: against fine-tuning.",
        "better", "late", "two_stage_middle", "whole"),
     _c("25", "size", "5.2", "... against the 3-stage curriculum.", "better", "late", "two_stage_middle",
@@ -153,8 +157,10 @@ CLAIMS = [
     _c("33", "mass", "5.2", "... against the switch at 800.", "better", "late", "two_stage_400", "two_stage_early"),
     _c("34", "mass", "5.2", "On task 3 the unobserved change brings no performance drop (switch at 400).",
        "no_drop", "drop", "two_stage_400", None),
-    _c("35", "mass", "5.2", "The 3-stage curriculum does about as well as the 2-stage switch at 400 on task 3.",
-       "matches", "late", "three_stage", "two_stage_400"),
+    _c("35a", "mass", "5.2", "On task 3 the 3-stage curriculum's intermediate task at 400 does not improve on the "
+       "2-stage switch at 400 ...", "no_gain", "late", "three_stage", "two_stage_400"),
+    _c("35b", "mass", "5.2", "... nor does it soften the drop into the advanced task.", "no_gain", "drop",
+       "three_stage", "two_stage_400"),
     _c("36", "mass", "5.2", "The 3-stage curriculum softens the drop against a direct switch at 800 on task 3.",
        "better", "drop", "three_stage", "two_stage_early"),
     # 5.3 evaluation (the paper's evaluation figure)
@@ -316,6 +322,8 @@ def verdict(kind: str, result: Result) -> str:
     lo, hi, m = result.comparison.low, result.comparison.high, result.margin
     if any(math.isnan(v) for v in (lo, hi)):
         return "inconclusive"
+    if kind == "slightly_better":
+        return "agrees" if lo > 0 else "disagrees" if hi < 0 else "inconclusive"
     if kind in ("better", "drops"):
         return "agrees" if lo > 0 else "disagrees" if hi < 0 or (-m < lo and hi < m) else "inconclusive"
     if kind == "no_gain":
@@ -387,18 +395,19 @@ def judge_all(claims: Sequence[Claim], tasks: dict[str, Endpoints], conditions: 
 class Ranking:
     task: str
     conditions: list[str]
-    rho: float  # Spearman's correlation of the conditions' mean late curve and mean in-distribution evaluation
+    rho: float  # Spearman's correlation of the conditions' mean late curve and mean OOD evaluation
     low: float  # its stratified bootstrap interval: seeds resampled within each condition
     high: float
     verdict: str
 
 
 def ranking(data: Endpoints, confidence: float = stats.CONFIDENCE, resamples: int = 2000, seed: int = 0) -> Ranking | None:
-    """Whether the final evaluations rank a task's conditions in the order of their late curves: agrees if the
-    interval of Spearman's rho lies above 0, disagrees if below, else inconclusive. None with under 3 conditions."""
+    """Whether the out-of-distribution evaluations rank a task's conditions in the order of their late curves
+    (learning and generalization go together): agrees if the interval of Spearman's rho lies above 0, disagrees
+    if below, else inconclusive. None with under 3 conditions."""
     pairs = {}
     for condition in data.values:
-        late, evaluated = data.of(condition, "late"), data.of(condition, "in")
+        late, evaluated = data.of(condition, "late"), data.of(condition, "ood")
         seeds = sorted(set(late) & set(evaluated))
         if len(seeds) >= 2:
             pairs[condition] = (np.array([late[s] for s in seeds]), np.array([evaluated[s] for s in seeds]))

@@ -278,7 +278,7 @@ def ranking_lines(tasks: dict[str, TaskData]) -> list[str]:
     if not rows:
         return []
     return ["", "5.3: \"the evaluation rankings were highly consistent with the order of rewards\": Spearman's rho "
-            "between the conditions' mean late curve and mean in-distribution evaluation, with a stratified bootstrap "
+            "between the conditions' mean late curve and mean out-of-distribution evaluation, with a stratified bootstrap "
             "interval (seeds resampled within each condition; a pooled, exploratory statement, agrees if the interval "
             "lies above 0):", "", "| task | conditions | rho [95 % CI] | verdict |", "|---|---|---|---|", *rows]
 
