@@ -1,8 +1,8 @@
 """Transfer and curriculum metrics on learning curves (Taylor & Stone 2009; Narvekar et al. 2020).
 
 A learning curve is (env steps, value) per episode, the value being return or fractional success. Each
-metric is computed per seed on the curve smoothed by a rolling mean over `window` episodes, then summarised
-across seeds with a bootstrap confidence interval.
+metric is computed per seed on the curve smoothed by a rolling mean over `window` episodes; `analyze`
+summarises them across seeds with a bootstrap interval, the study's report with t intervals (stats.py).
 """
 
 from __future__ import annotations

@@ -83,7 +83,8 @@ class Claim:
     note: str = ""
 
 
-def _c(number, task, section, text, kind, endpoint, a, b, secondary=(), note="") -> Claim:
+def _c(number: str, task: str, section: str, text: str, kind: str, endpoint: str, a: str, b: str | None,
+       secondary: Sequence[tuple[str, str, str | None]] = (), note: str = "") -> Claim:
     return Claim(number, task, section, text, kind, endpoint, a, b, tuple(secondary), note)
 
 
@@ -250,6 +251,7 @@ def switch_rows(run: analyze.Run, settings: dict[str, Any]) -> list[dict[str, fl
 
 def task_endpoints(task: str, runs: dict[str, list[analyze.Run]], settings: dict[str, Any], budget: float,
                    baseline: str) -> Endpoints:
+    """Every endpoint of every exported run of a task; the time to threshold once the baseline has a late level."""
     data = Endpoints(task=task, budget=budget, threshold=None)
     for condition, group in runs.items():
         data.values[condition] = {r.seed: run_endpoints(r, settings, budget) for r in group}
@@ -356,6 +358,7 @@ class Judged:
 
 
 def judge(claim: Claim, data: Endpoints | None, conditions: dict[str, Any], settings: dict[str, Any]) -> Judged:
+    """A claim's primary comparison and verdict, and its secondary comparisons (shown, not judged)."""
     if data is None:
         return Judged(claim, "not run yet", None, [], f"task {claim.task} is not in this study")
     for name in (claim.a, claim.b):
@@ -401,7 +404,8 @@ class Ranking:
     verdict: str
 
 
-def ranking(data: Endpoints, confidence: float = stats.CONFIDENCE, resamples: int = 2000, seed: int = 0) -> Ranking | None:
+def ranking(data: Endpoints, confidence: float = stats.CONFIDENCE, resamples: int = 2000,
+            seed: int = 0) -> Ranking | None:
     """Whether the out-of-distribution evaluations rank a task's conditions in the order of their late curves
     (learning and generalization go together): agrees if the interval of Spearman's rho lies above 0, disagrees
     if below, else inconclusive. None with under 3 conditions."""

@@ -15,7 +15,7 @@ import numpy as np
 
 from trifinger_mj import analyze, stats
 from trifinger_mj.study import claims
-from trifinger_mj.study.definition import strategy_of
+from trifinger_mj.study.definition import Study, strategy_of
 
 TASK_TITLES = {"size": "task 1 (random size)", "goal": "task 2 (random goal)", "mass": "task 3 (random mass, hidden)"}
 TASK_NUMBERS = {"size": 1, "goal": 2, "mass": 3}
@@ -30,7 +30,7 @@ class TaskData:
     other_settings: list[str] = field(default_factory=list)  # exported with other settings than the plan's
 
 
-def load_task(study, results_dir: Path, task: str, stale: dict[str, str] | None = None) -> TaskData:
+def load_task(study: Study, results_dir: Path, task: str, stale: dict[str, str] | None = None) -> TaskData:
     """The task's exported runs, less those of another budget and those `stale` names (export key -> why:
     made with other settings than the study file's)."""
     stale = stale or {}
@@ -62,7 +62,7 @@ def load_task(study, results_dir: Path, task: str, stale: dict[str, str] | None 
     return TaskData(task, runs, endpoints, sorted(other_budget), sorted(other_settings))
 
 
-def strategy_members(study, strategy: str, task: str) -> list[str]:
+def strategy_members(study: Study, strategy: str, task: str) -> list[str]:
     return [name for name, cond in study.conditions.items()
             if strategy_of(cond, study) == strategy and (cond.tasks is None or task in cond.tasks)]
 
@@ -89,7 +89,7 @@ def _write_png(figure_fn, path: Path) -> bool:
 FIGURE_KINDS = ("finetune", "across", "curriculum", "best", "evaluation")  # <report>_<task>_<kind>.png
 
 
-def figures(study, tasks: dict[str, TaskData], docs_dir: Path) -> dict[str, list[tuple[str, str]]]:
+def figures(study: Study, tasks: dict[str, TaskData], docs_dir: Path) -> dict[str, list[tuple[str, str]]]:
     """Per task, the figures drawn: (caption, path relative to docs_dir)."""
     out: dict[str, list[tuple[str, str]]] = {}
     window, metric = int(study.report["window"]), study.report["metric"]
@@ -140,7 +140,7 @@ def figures(study, tasks: dict[str, TaskData], docs_dir: Path) -> dict[str, list
     return out
 
 
-def finetune_groups(study, task: str) -> tuple[list[str], list[str]]:
+def finetune_groups(study: Study, task: str) -> tuple[list[str], list[str]]:
     """The task's fine-tuning conditions, split into within-task (from the pre-training most conditions start
     from, the fixed push; a tie goes to the one the study declares first) and across-task (the others)."""
     sources = [c.source for c in study.conditions.values() if c.source]
@@ -220,7 +220,7 @@ def claim_rows(results: list[claims.Judged]) -> list[str]:
     return lines
 
 
-def condition_table(study, data: TaskData) -> list[str]:
+def condition_table(study: Study, data: TaskData) -> list[str]:
     endpoints = ("jump", "late", "ttt", "early_eval", "in", "ood")
     lines = ["| condition | strategy | seeds | " + " | ".join(claims.ENDPOINT_LABELS[e] for e in endpoints) + " |",
              "|---|---|---|" + "---|" * len(endpoints)]
@@ -242,7 +242,7 @@ def condition_table(study, data: TaskData) -> list[str]:
     return lines
 
 
-def switch_table(study, data: TaskData) -> list[str]:
+def switch_table(study: Study, data: TaskData) -> list[str]:
     """Each curriculum's switches: the stage's level when it switched, the drop after it and its recovery."""
     rows = []
     for name, per_seed in data.endpoints.switches.items():
@@ -278,12 +278,12 @@ def ranking_lines(tasks: dict[str, TaskData]) -> list[str]:
     if not rows:
         return []
     return ["", "5.3: \"the evaluation rankings were highly consistent with the order of rewards\": Spearman's rho "
-            "between the conditions' mean late curve and mean out-of-distribution evaluation, with a stratified bootstrap "
-            "interval (seeds resampled within each condition; a pooled, exploratory statement, agrees if the interval "
-            "lies above 0):", "", "| task | conditions | rho [95 % CI] | verdict |", "|---|---|---|---|", *rows]
+            "between the conditions' mean late curve and mean out-of-distribution evaluation, with a stratified "
+            "bootstrap interval (seeds resampled within each condition; a pooled, exploratory statement, agrees if "
+            "the interval lies above 0):", "", "| task | conditions | rho [95 % CI] | verdict |", "|---|---|---|---|", *rows]
 
 
-def setup_lines(study, results_dir: Path, tasks: dict[str, TaskData],
+def setup_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData],
                 pretrain: dict[str, list[analyze.Run]]) -> list[str]:
     s = study.report
     n_runs = sum(len(g) for d in tasks.values() for g in d.runs.values()) + sum(len(g) for g in pretrain.values())
@@ -339,7 +339,7 @@ def setup_lines(study, results_dir: Path, tasks: dict[str, TaskData],
     return lines
 
 
-def sources_lines(study, tasks: dict[str, TaskData], pretrain) -> list[str]:
+def sources_lines(study: Study, tasks: dict[str, TaskData], pretrain: dict[str, list[analyze.Run]]) -> list[str]:
     """Each pre-training run's length, why it stopped and its held-out evaluation; then each transferred
     condition's zero-shot level on its target task (the loaded agent before any update)."""
     lines = ["| source | seed | env steps | stopped | in-distribution evaluation: fractional success, success rate |",
@@ -375,8 +375,8 @@ def _rel(path: Path) -> str:
         return str(path)
 
 
-def render(study, results_dir: Path, tasks: dict[str, TaskData], pretrain, results: list[claims.Judged],
-           figs: dict[str, list[tuple[str, str]]]) -> str:
+def render(study: Study, results_dir: Path, tasks: dict[str, TaskData], pretrain: dict[str, list[analyze.Run]],
+           results: list[claims.Judged], figs: dict[str, list[tuple[str, str]]]) -> str:
     command = (f"python -m trifinger_mj.study {study.name}" if study.path.parent.name == "study"
                else f"python -m trifinger_mj.study --config {study.path}")
     counts = {v: sum(r.verdict == v for r in results) for v in ("agrees", "disagrees", "inconclusive", "not run yet")}
@@ -409,7 +409,7 @@ def render(study, results_dir: Path, tasks: dict[str, TaskData], pretrain, resul
     return "\n".join(lines)
 
 
-def _load(study, results_dir: Path,
+def _load(study: Study, results_dir: Path,
           stale: dict[str, str] | None = None) -> tuple[dict[str, TaskData], dict[str, list[analyze.Run]]]:
     tasks = {task: load_task(study, results_dir, task, stale) for task in study.tasks}
     pretrain: dict[str, list[analyze.Run]] = {}
@@ -419,12 +419,12 @@ def _load(study, results_dir: Path,
     return tasks, pretrain
 
 
-def _judge(study, tasks: dict[str, TaskData]) -> list[claims.Judged]:
+def _judge(study: Study, tasks: dict[str, TaskData]) -> list[claims.Judged]:
     judged = [c for c in claims.CLAIMS if c.task in study.tasks]
     return claims.judge_all(judged, {t: d.endpoints for t, d in tasks.items()}, study.conditions, study.report)
 
 
-def build_report(study, results_dir: Path, docs_dir: Path, stale: dict[str, str] | None = None) -> Path:
+def build_report(study: Study, results_dir: Path, docs_dir: Path, stale: dict[str, str] | None = None) -> Path:
     """Write <docs_dir>/<report name>.md and its figures from the exported results, less the `stale` ones
     (study.state.stale_exports); returns the report's path."""
     results_dir, docs_dir = Path(results_dir), Path(docs_dir)
@@ -438,7 +438,7 @@ def build_report(study, results_dir: Path, docs_dir: Path, stale: dict[str, str]
     return path
 
 
-def claim_results(study, results_dir: Path, stale: dict[str, str] | None = None) -> dict[str, claims.Judged]:
+def claim_results(study: Study, results_dir: Path, stale: dict[str, str] | None = None) -> dict[str, claims.Judged]:
     """The judged claims by number (what the report's table shows), for tests and scripts."""
     tasks, _ = _load(study, Path(results_dir), stale)
     return {r.claim.number: r for r in _judge(study, tasks)}
