@@ -268,7 +268,7 @@ def median_time(runs: list[dict], threshold: float) -> tuple[float, float, int]:
 def summarize(task: str, variant: str, runs: list[dict], budget: dict) -> list[dict]:
     """summary.csv's rows for one task and variant: one per threshold."""
     finals = [r["final"] for r in runs if r["final"] is not None]
-    base = {"task": task, "variant": variant, "seeds": len(runs), "budget_minutes": budget["minutes"],
+    base = {"task": task, "variant": variant, "seeds": len(runs), "budget_minutes": budget["minutes"], "rate": budget["rate"],
             "budget_steps": budget["total_steps"], "wall_minutes": np.mean([r["wall_minutes"] for r in runs]),
             "env_steps_per_s": np.mean([r["steps_per_s"] for r in runs]),
             "final_fractional_success": np.mean(finals) if finals else None,
@@ -278,16 +278,18 @@ def summarize(task: str, variant: str, runs: list[dict], budget: dict) -> list[d
     rows = []
     for threshold in TASKS[task][1]:
         minutes, steps, count = median_time(runs, threshold)
+        # Wall minutes depend on what else ran beside; minutes at the rate measured alone compare variants.
         rows.append({**base, "threshold": threshold, "minutes_to_threshold": minutes, "steps_to_threshold": steps,
-                     "seeds_reaching": count})
+                     "minutes_at_rate": steps / budget["rate"] / 60, "seeds_reaching": count})
     return rows
 
 
 def table(task: str, rows: list[dict]) -> str:
     thresholds = TASKS[task][1]
-    lines = [f"**{task}** (median over seeds of the first evaluation during training at or above each level; "
-             "-: the median seed never reached it)", "",
-             "| variant | seeds | env steps/s | budget: min, env steps | " + " | ".join(f"{t}" for t in thresholds)
+    lines = [f"**{task}** (median over seeds of the first evaluation during training at or above each level, in env "
+             "steps and in minutes at the variant's rate measured alone; -: the median seed never reached it)", "",
+             "| variant | seeds | env steps/s in the runs | budget: min at the rate alone, env steps | "
+             + " | ".join(f"{t}" for t in thresholds)
              + " | final: fractional success (held-out episodes) | success rate |",
              "|---|---|---|---|" + "---|" * len(thresholds) + "---|---|"]
     for variant in dict.fromkeys(r["variant"] for r in rows):
@@ -296,13 +298,14 @@ def table(task: str, rows: list[dict]) -> str:
         cells = []
         for r in mine:
             when = "-" if not np.isfinite(r["minutes_to_threshold"]) else \
-                f"{r['minutes_to_threshold']:.1f} min, {r['steps_to_threshold'] / 1000:.0f} k"
+                f"{r['steps_to_threshold'] / 1000:.0f} k, {r['minutes_at_rate']:.1f} min"
             cells.append(f"{when} ({r['seeds_reaching']}/{r['seeds']})")
         final = "not evaluated" if first["final_fractional_success"] is None else \
             f"{first['final_fractional_success']:.3f} +- {first['final_fractional_success_sd']:.3f} ({first['final_seeds']} seeds)"
         rate = "" if first["final_success_rate"] is None else f"{first['final_success_rate']:.2f}"
-        lines.append(f"| {variant} | {first['seeds']} | {first['env_steps_per_s']:.0f} | {first['budget_minutes']:g}, "
-                     f"{first['budget_steps'] / 1000:.0f} k ({first['wall_minutes']:.1f} min run) | "
+        lines.append(f"| {variant} | {first['seeds']} | {first['env_steps_per_s']:.0f} | {first['budget_minutes']:g} "
+                     f"at {first['rate']:.0f}/s, {first['budget_steps'] / 1000:.0f} k ({first['wall_minutes']:.1f} min "
+                     "run) | "
                      + " | ".join(cells) + f" | {final} | {rate} |")
     return "\n".join(lines)
 
