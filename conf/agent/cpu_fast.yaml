@@ -15,8 +15,9 @@ target_entropy: null
 timeout_as_terminal: false
 device: auto
 cuda_graph: false
-# Options for more learning per second, all off (docs/agent.md#options-for-more-learning-per-second):
-n_step: 1                    # rewards summed over n env steps before bootstrapping
+# Options for more learning per second (docs/agent.md#options-for-more-learning-per-second); 3-step returns
+# since 2026-12-18: the goal and mass tasks learned 2-3x faster in the same wall time (docs/learning.md)
+n_step: 3                    # rewards summed over n env steps before bootstrapping
 critic_layer_norm: false     # LayerNorm between each critic layer's matmul and its ReLU (RLPD)
 crossq: false                # CrossQ: batch-renormalised critic, no target network (needs tau: 1.0)
 policy_delay: 1              # critic updates per actor and temperature update (CrossQ: 3)

@@ -1,9 +1,9 @@
-"""Learning per second: the SAC's options beside today's cpu_fast, for the same wall time on two tasks.
+"""Learning per second: the SAC's options beside today's cpu_fast, for the same wall time on three tasks.
 
 Each variant trains on the fixed push and on the random-goal task, several seeds, one thread per run, two
 runs at a time:
 
-    python -m trifinger_mj.bench learning [--variants cpu_fast,n_step3,layer_norm,layer_norm_utd1,crossq]
+    python -m trifinger_mj.bench learning [--variants one_step,n_step3,layer_norm,layer_norm_utd1,crossq]
         [--tasks fixed,goal,mass] [--seeds 3] [--minutes 20] [--jobs 2] [--rate-steps 6000] [--final-episodes 100]
         [--out runs/learning] [--results results/learning] [--report-only]
 
@@ -57,8 +57,9 @@ TASKS = {  # name: (overrides, thresholds on the evaluations' fractional success
 }
 CROSSQ = ["agent.crossq=true", "agent.tau=1.0", "agent.policy_delay=3", "agent.adam_beta1=0.5"]
 VARIANTS = {  # name: (what it is, overrides of cpu_fast); the default list trains the first five
-    "cpu_fast": ("today's cpu_fast: [128, 128], batch 128, half an update per env step", []),
-    "n_step3": ("3-step returns", ["agent.n_step=3"]),
+    "one_step": ("cpu_fast with one-step returns, as it was until 2026-12-18: [128, 128], batch 128, half an "
+                 "update per env step", ["agent.n_step=1"]),
+    "n_step3": ("today's cpu_fast: 3-step returns", ["agent.n_step=3"]),
     "layer_norm": ("layer-normalised critics (RLPD)", ["agent.critic_layer_norm=true"]),
     "layer_norm_utd1": ("layer-normalised critics, one update per env step",
                         ["agent.critic_layer_norm=true", "agent.updates_per_step=1.0"]),
@@ -70,7 +71,7 @@ VARIANTS = {  # name: (what it is, overrides of cpu_fast); the default list trai
     "utd1_batch64": ("cpu_fast with twice the updates at half the batch", ["agent.updates_per_step=1.0",
                                                                             "agent.batch_size=64"]),
 }
-DEFAULT_VARIANTS = ["cpu_fast", "n_step3", "layer_norm", "layer_norm_utd1", "crossq"]
+DEFAULT_VARIANTS = ["one_step", "n_step3", "layer_norm", "layer_norm_utd1", "crossq"]
 
 
 # --- budgets -------------------------------------------------------------------------------------------
