@@ -376,7 +376,8 @@ def _rel(path: Path) -> str:
 
 
 def render(study: Study, results_dir: Path, tasks: dict[str, TaskData], pretrain: dict[str, list[analyze.Run]],
-           results: list[claims.Judged], figs: dict[str, list[tuple[str, str]]]) -> str:
+           results: list[claims.Judged], figs: dict[str, list[tuple[str, str]]],
+           stale: dict[str, str] | None = None) -> str:
     command = (f"python -m trifinger_mj.study {study.name}" if study.path.parent.name == "study"
                else f"python -m trifinger_mj.study --config {study.path}")
     counts = {v: sum(r.verdict == v for r in results) for v in ("agrees", "disagrees", "inconclusive", "not run yet")}
@@ -392,6 +393,9 @@ def render(study: Study, results_dir: Path, tasks: dict[str, TaskData], pretrain
     lines += [f"- **{kind.replace('_', ' ')}**: {text}." for kind, text in claims.RULES.items()]
     lines += ["", "## Set-up", ""] + setup_lines(study, results_dir, tasks, pretrain)
     lines += ["", "## Sources", ""] + sources_lines(study, tasks, pretrain)
+    left_out = sorted(key.removeprefix("pretrain/") for key in stale or {} if key.startswith("pretrain/"))
+    if left_out:
+        lines += ["", f"Left out, exported with other settings than this study file's: {', '.join(left_out)}."]
     for task, data in tasks.items():
         lines += ["", f"## {TASK_TITLES[task][0].upper() + TASK_TITLES[task][1:]}", ""]
         lines += condition_table(study, data)
@@ -415,7 +419,8 @@ def _load(study: Study, results_dir: Path,
     pretrain: dict[str, list[analyze.Run]] = {}
     if (results_dir / "pretrain").is_dir():
         for run in analyze.find_runs([results_dir / "pretrain"], study.report["metric"]):
-            pretrain.setdefault(run.condition, []).append(run)
+            if f"pretrain/{run.condition}/seed={run.seed}" not in (stale or {}):
+                pretrain.setdefault(run.condition, []).append(run)
     return tasks, pretrain
 
 
@@ -430,7 +435,7 @@ def build_report(study: Study, results_dir: Path, docs_dir: Path, stale: dict[st
     results_dir, docs_dir = Path(results_dir), Path(docs_dir)
     tasks, pretrain = _load(study, results_dir, stale)
     figs = figures(study, tasks, docs_dir)
-    text = render(study, results_dir, tasks, pretrain, _judge(study, tasks), figs)
+    text = render(study, results_dir, tasks, pretrain, _judge(study, tasks), figs, stale)
     path = docs_dir / f"{study.report_name}.md"
     path.parent.mkdir(parents=True, exist_ok=True)
     if not path.exists() or path.read_text() != text:

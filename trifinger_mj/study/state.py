@@ -53,14 +53,15 @@ def _export_problem(plan: Plan, run: RunSpec) -> str | None:
         exported = config_to_dict(config_from_dict(record))
     except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError):
         return "not exported"
+    # Settings first: an export of other settings is another experiment, whatever its length (stale_exports).
+    changed = [c for c in changed_settings(exported, run.config) if c.split(":")[0] not in PER_SEED_SETTINGS]
+    if changed:
+        return "exported with other settings (" + "; ".join(changed[:3]) + (", ..." if len(changed) > 3 else "") + ")"
     steps = summary.get("env_steps", 0)
     # total_steps is a run-time setting to changed_settings (a run may be extended), so the budget is checked
     # here: exactly the plan's, as the report wants it (load_task), or less where the stop rule ended it
     if steps != run.total_steps and not (summary.get("stopped") and steps < run.total_steps):
         return f"exported at {steps:,} of {run.total_steps:,} env steps"
-    changed = [c for c in changed_settings(exported, run.config) if c.split(":")[0] not in PER_SEED_SETTINGS]
-    if changed:
-        return "exported with other settings (" + "; ".join(changed[:3]) + (", ..." if len(changed) > 3 else "") + ")"
     if run.config.get("transfer", {}).get("zero_shot_episodes") and "zero_shot" not in summary.get("transfer", {}):
         return "exported without its zero-shot evaluation"
     if run.source is not None:  # transfer.source is per seed above: the source agent is checked here
