@@ -32,7 +32,7 @@ from trifinger_mj.study.plan import PLAN_CACHE, RunSpec, build_plan, launch_unit
 from trifinger_mj.study.progress import dry_run_text
 from trifinger_mj.study.run import Runner
 from trifinger_mj.study.schedule import makespan_with_needs
-from trifinger_mj.study.state import export_problem, finished, stale_exports, eval_state, last_step, run_done, run_state
+from trifinger_mj.study.state import export_problem, finished, run_settings_problem, stale_exports, eval_state, last_step, run_done, run_state
 
 from test_run_folder import descendants, hold_lock, wait_until_gone
 
@@ -370,6 +370,10 @@ def test_a_seed_added_on_a_fresh_clone_trains_only_that_seed(tiny_study, tmp_pat
     text = study_report.build_report(other.study, tmp_path / "results", tmp_path / "docs2", stale).read_text()
     assert "Left out, exported with other settings than this study file's" in text and "scratch/seed=0" in text
     assert export_problem(plan, next(r for r in plan.runs if r.key == "goal/scratch/seed=0")) is None
+    # a finished run in runs/ with other settings (an older study's, in a folder of the same name) is named
+    older = dataclasses.replace(run, run_dir=next(r for r in plan.runs if r.key == run.key).run_dir)
+    assert "agent.gamma: 0.99 -> 0.9" in run_settings_problem(older) and run_done(older)
+    assert run_settings_problem(next(r for r in plan.runs if r.key == run.key)) is None
 
 
 def test_single_jobs_are_evaluated_and_exported_as_they_finish(tmp_path):

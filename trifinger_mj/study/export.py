@@ -14,7 +14,7 @@ from typing import Any
 import yaml
 
 from trifinger_mj.study.plan import Plan, RunSpec
-from trifinger_mj.study.state import eval_state, run_done, trained_steps
+from trifinger_mj.study.state import eval_state, run_done, run_settings_problem, trained_steps
 
 
 CURVE_FIELDS = ("env_step", "episodes", "stage", "fractional_success", "mean_fractional_success", "success",
@@ -118,7 +118,7 @@ def _portable(data: bytes) -> bytes:
 def run_export(plan: Plan, runs: list[RunSpec]) -> list[str]:
     """Export every finished run; returns problems (runs trained past the study's budget, which the report
     would leave out: their folders hold another experiment)."""
-    done = [r for r in runs if run_done(r)]
+    done = [r for r in runs if run_done(r) and run_settings_problem(r) is None]  # an older study's run: not ours
     longer = [r for r in done if trained_steps(r) > r.total_steps]
     changed = sum(export_run(plan, r) for r in done if r not in longer)
     print(f"export: {len(done) - len(longer)} finished runs in {plan.results_dir} ({changed} updated)")

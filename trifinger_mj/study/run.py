@@ -22,8 +22,8 @@ from trifinger_mj.study.export import export_run, run_export
 from trifinger_mj.study.plan import PLAN_CACHE, Plan, RunSpec, launch_units, sweeps
 from trifinger_mj.study.progress import summary_text
 from trifinger_mj.study.schedule import duration, measure_rates, ordered_units, training_seconds
-from trifinger_mj.study.state import (eval_state, export_problem, finished, read_timings, run_done, stale_exports,
-                                      trained_steps)
+from trifinger_mj.study.state import (eval_state, export_problem, finished, read_timings, run_done,
+                                      run_settings_problem, stale_exports, trained_steps)
 
 
 class Runner:
@@ -132,7 +132,12 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
     study = plan.study
     todo, problems = [], []
     for run in runs:
-        if run.phase not in phases or finished(plan, run):
+        if run.phase not in phases:
+            continue
+        if run_done(run) and (problem := run_settings_problem(run)):
+            problems.append(f"{run.key}: {problem}")
+            continue
+        if finished(plan, run):
             continue
         if run.source is not None and not run_done(run.source) and run.source not in todo:
             problems.append(f"{run.key}: not started, its source {run.source.key} has not finished")

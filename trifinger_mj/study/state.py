@@ -105,6 +105,23 @@ def _source_problem(plan: Plan, run: RunSpec, transfer: dict) -> str | None:
     return None
 
 
+def run_settings_problem(run: RunSpec) -> str | None:
+    """The settings a run folder's run differs in from the plan's (a run an older version of the study left in
+    a folder of the same name), or None: such a run is no result of this plan, finished or not."""
+    from trifinger_mj.config import changed_settings, config_from_dict, config_to_dict
+
+    try:
+        record = yaml.safe_load((run.run_dir / "config.yaml").read_text())
+        saved = config_to_dict(config_from_dict(record))
+    except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError):
+        return None  # not started, or not readable: the run's own start says what is wrong
+    changed = [c for c in changed_settings(saved, run.config) if c.split(":")[0] not in PER_SEED_SETTINGS]
+    if not changed:
+        return None
+    return (f"{run.run_dir} holds a run with other settings ({'; '.join(changed[:3])}"
+            f"{', ...' if len(changed) > 3 else ''}): not this plan's; move it away to train it")
+
+
 def stale_exports(plan: Plan) -> dict[str, str]:
     """The exported runs made with other settings than the plan's, by export key, with why: the report
     leaves them out (they answer another experiment). Asked afresh: runs trained again since export_problem
