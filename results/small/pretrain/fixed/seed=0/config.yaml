@@ -2,7 +2,8 @@ run:
   key: pretrain/fixed/seed=0
   command: python -m trifinger_mj.train task.env.max_target_step=0.03 agent.lr=0.001
     agent.lr_final=0.0001 eval.every=10000 eval.episodes=10 torch_threads=1 save_replay=True
-    +experiment=small/pretrain_fixed total_steps=200000 population=3 seed=0 out_dir=runs/study/small
+    transfer.zero_shot_episodes=100 +experiment=small/pretrain_fixed stop_at=0.9 total_steps=600000
+    population=5 seed=0 out_dir=runs/study/small
   overrides:
   - task.env.max_target_step=0.03
   - agent.lr=0.001
@@ -11,9 +12,11 @@ run:
   - eval.episodes=10
   - torch_threads=1
   - save_replay=True
+  - transfer.zero_shot_episodes=100
   - +experiment=small/pretrain_fixed
-  - total_steps=200000
-  - population=3
+  - stop_at=0.9
+  - total_steps=600000
+  - population=5
   - seed=0
   - out_dir=runs/study/small
 config:
@@ -51,6 +54,13 @@ config:
     mode: none
     source: null
     warmup_with_policy: true
+    optimizer: false
+    temperature: null
+    critic_warmup: 0
+    critic_pretrain: 0
+    replay: false
+    replay_fraction: 0.5
+    zero_shot_episodes: 100
   agent:
     name: cpu_fast
     gamma: 0.99
@@ -70,12 +80,20 @@ config:
     timeout_as_terminal: false
     device: auto
     cuda_graph: false
+    n_step: 3
+    critic_layer_norm: false
+    crossq: false
+    policy_delay: 1
+    adam_beta1: 0.9
   seed: 0
-  total_steps: 200000
+  total_steps: 600000
   checkpoint_every: 20000
   log_every: 1000
   save_replay: true
+  stop_at: 0.9
+  stop_episodes: 100
+  stop_metric: fractional_success_mean
   torch_threads: 1
   quiet: false
-  population: 3
+  population: 5
   out_dir: runs/study/small
