@@ -59,4 +59,4 @@ save_replay: false
 torch_threads: 1
 quiet: false
 population: 1
-out_dir: /work/runs_eq/single
+out_dir: runs_eq/single

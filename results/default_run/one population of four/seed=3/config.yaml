@@ -59,4 +59,4 @@ save_replay: false
 torch_threads: 1
 quiet: false
 population: 4
-out_dir: /work/runs_eq/population
+out_dir: runs_eq/population
