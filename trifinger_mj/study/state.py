@@ -43,20 +43,25 @@ def export_problem(plan: Plan, run: RunSpec) -> str | None:
     return plan.exports[run.key]
 
 
-def _export_problem(plan: Plan, run: RunSpec) -> str | None:
+def _settings_changed(record: dict, run: RunSpec) -> str:
+    """How a saved config record differs from the run's planned config, seed aside ('' where it does not)."""
     from trifinger_mj.config import changed_settings, config_from_dict, config_to_dict
 
+    saved = config_to_dict(config_from_dict(record))
+    changed = [c for c in changed_settings(saved, run.config) if c.split(":")[0] not in PER_SEED_SETTINGS]
+    return "; ".join(changed[:3]) + (", ..." if len(changed) > 3 else "")
+
+
+def _export_problem(plan: Plan, run: RunSpec) -> str | None:
     out = plan.results_dir / run.export_key
     try:
         summary = json.loads((out / "summary.json").read_text())
-        record = yaml.safe_load((out / "config.yaml").read_text())["config"]
-        exported = config_to_dict(config_from_dict(record))
+        changed = _settings_changed(yaml.safe_load((out / "config.yaml").read_text())["config"], run)
     except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError):
         return "not exported"
     # Settings first: an export of other settings is another experiment, whatever its length (stale_exports).
-    changed = [c for c in changed_settings(exported, run.config) if c.split(":")[0] not in PER_SEED_SETTINGS]
     if changed:
-        return "exported with other settings (" + "; ".join(changed[:3]) + (", ..." if len(changed) > 3 else "") + ")"
+        return f"exported with other settings ({changed})"
     steps = summary.get("env_steps", 0)
     # total_steps is a run-time setting to changed_settings (a run may be extended), so the budget is checked
     # here: exactly the plan's, as the report wants it (load_task), or less where the stop rule ended it
@@ -108,18 +113,13 @@ def _source_problem(plan: Plan, run: RunSpec, transfer: dict) -> str | None:
 def run_settings_problem(run: RunSpec) -> str | None:
     """The settings a run folder's run differs in from the plan's (a run an older version of the study left in
     a folder of the same name), or None: such a run is no result of this plan, finished or not."""
-    from trifinger_mj.config import changed_settings, config_from_dict, config_to_dict
-
     try:
-        record = yaml.safe_load((run.run_dir / "config.yaml").read_text())
-        saved = config_to_dict(config_from_dict(record))
+        changed = _settings_changed(yaml.safe_load((run.run_dir / "config.yaml").read_text()), run)
     except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError):
         return None  # not started, or not readable: the run's own start says what is wrong
-    changed = [c for c in changed_settings(saved, run.config) if c.split(":")[0] not in PER_SEED_SETTINGS]
     if not changed:
         return None
-    return (f"{run.run_dir} holds a run with other settings ({'; '.join(changed[:3])}"
-            f"{', ...' if len(changed) > 3 else ''}): not this plan's; move it away to train it")
+    return f"{run.run_dir} holds a run with other settings ({changed}): not this plan's; move it away to train it"
 
 
 def stale_exports(plan: Plan) -> dict[str, str]:
