@@ -280,3 +280,18 @@ def test_population_members_resolve_their_own_transfer_source(tmp_path):
     for summary in sorted(Path(tmp_path, "target").rglob("summary.json")):
         seed = summary.parent.name
         assert f"/{seed}/checkpoints/final.pt" in json.loads(summary.read_text())["transfer"]["checkpoint"]
+
+
+def test_a_rerun_population_fine_tune_keeps_each_members_own_source(tmp_path):
+    # transfer.source=".../seed=${seed}" is each member's own source; the check before a multirun launch once
+    # filled in the launch's seed for every member and refused to resume member seed=1.
+    run_cli(["-m", "seed=0,1", *TINY, f"out_dir={tmp_path}/src"], tmp_path)
+    source = next((tmp_path / "src").rglob("seed=0")).parent
+    fine_tune = ["-m", *TINY, "transfer=whole_paper", "transfer.zero_shot_episodes=0", "population=2", "seed=0",
+                 f'transfer.source="{source}/seed=${{seed}}"', f"out_dir={tmp_path}/ft"]
+    run_cli(fine_tune, tmp_path)
+    for name in ("seed=0", "seed=1"):
+        record = yaml.safe_load(next((tmp_path / "ft").rglob(f"{name}/config.yaml")).read_text())
+        assert record["transfer"]["source"] == f"{source}/{name}"
+    again = run_cli(fine_tune, tmp_path)
+    assert again.stdout.count("already finished") == 2

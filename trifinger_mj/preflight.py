@@ -218,8 +218,11 @@ def sweep_jobs(config: DictConfig) -> list[tuple[list[str], DictConfig]]:
         if OmegaConf.select(config, "hydra.sweeper._target_") != BASIC_SWEEPER:
             return []
         loader = GlobalHydra.instance().config_loader()
-        params = OmegaConf.select(config, "hydra.sweeper.params") or {}
-        arguments = [f"{k}={v}" for k, v in params.items()] + list(config.hydra.overrides.task)
+        # Unresolved: an override such as transfer.source=".../seed=${seed}" must reach each job as typed,
+        # not with the launch's own seed already filled in.
+        params = OmegaConf.to_container(OmegaConf.select(config, "hydra.sweeper.params") or {}, resolve=False)
+        arguments = [f"{k}={v}" for k, v in params.items()] + OmegaConf.to_container(config.hydra.overrides.task,
+                                                                                     resolve=False)
         overrides = OverridesParser.create(config_loader=loader).parse_overrides(arguments)
         batches = BasicSweeper.split_arguments(overrides, None)[0]
         return [(list(batch), loader.load_sweep_config(config, list(batch))) for batch in batches]
