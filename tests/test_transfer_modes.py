@@ -372,3 +372,127 @@ def test_a_run_relabels_an_n_step_grasp_source_for_the_push(tmp_path):
                                rtol=1e-5, atol=1e-5)
     assert not np.allclose(run.sampler.offline.rewards.numpy(), state["rewards"].numpy())
     run.close()
+
+
+# --- the anchor (transfer.actor_anchor) --------------------------------------------------------------
+
+
+def test_anchor_kl_is_the_gaussians_kl():
+    from trifinger_mj.agent.sac import anchor_kl
+    g = torch.Generator().manual_seed(0)
+    mean, log_std, a_mean, a_log_std = (torch.randn(3, 5, 4, generator=g) * 0.5 for _ in range(4))
+    expected = torch.distributions.kl_divergence(torch.distributions.Normal(a_mean, a_log_std.exp()),
+                                                 torch.distributions.Normal(mean, log_std.exp())).sum(-1).mean(-1)
+    torch.testing.assert_close(anchor_kl(mean, log_std, a_mean, a_log_std), expected)
+    assert anchor_kl(mean, log_std, mean, log_std).abs().max() < 1e-6
+
+
+def test_an_anchor_at_weight_0_changes_nothing_and_a_heavy_one_pulls_the_actor_to_it():
+    from trifinger_mj.agent.sac import anchor_kl
+    free, idle, held = _fresh_agent(), _fresh_agent(), _fresh_agent()
+    target = _fresh_agent(seed=42).actor  # another policy to be held near
+    idle.set_anchor(target)
+    held.set_anchor(target)
+    held.set_anchor_weight(100.0)
+    batches = [_batch(free, seed=s) for s in range(300)]
+    for agent in (free, idle, held):
+        torch.manual_seed(1)
+        for b in batches:
+            agent.update(b)
+    for a, b in zip(free.actor.parameters(), idle.actor.parameters()):  # weight 0: the same updates, bit for bit
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    obs = _batch(free, n=256, seed=1000).obs
+    with torch.no_grad():
+        kl = lambda actor: anchor_kl(*actor(obs), *target(obs)).item()
+        assert kl(held.actor) < 0.25 * kl(_fresh_agent().actor) and kl(held.actor) < 0.25 * kl(free.actor)
+
+
+def test_a_population_anchors_each_member_to_its_own_actor():
+    agents = [_fresh_agent(1), _fresh_agent(2)]
+    for agent, weight in zip(agents, (0.5, 2.0)):
+        agent.set_anchor(_fresh_agent(agent.config.hidden_sizes[0] + 7).actor)  # another actor than its own
+        agent.set_anchor_weight(weight)
+    population = Population(agents)
+    population.set_anchor_weights([0.5, 2.0])
+    batches = [_batch(agents[0], n=8, seed=s) for s in range(2)]
+    stacked = type(batches[0])(*(torch.stack(ts) for ts in zip(*batches)))
+    torch.manual_seed(3)
+    population.update(stacked)
+    for k, agent in enumerate(agents):
+        torch.manual_seed(3)
+        # The population draws both members' noise at once: replay member k's share of it.
+        noise = torch.randn(2, 8, agent.act_dim), torch.randn(2, 8, agent.act_dim)
+        draws = iter([noise[0][k], noise[1][k]])
+        original = torch.randn_like
+        torch.randn_like = lambda t, **kw: next(draws)
+        try:
+            agent.update(batches[k])
+        finally:
+            torch.randn_like = original
+        single = torch.cat([p.detach().flatten() for p in agent.actor.parameters()])
+        member = population.copy_member_to(k, copy := _fresh_agent(9)) or copy
+        batched = torch.cat([p.detach().flatten() for p in member.actor.parameters()])
+        torch.testing.assert_close(batched, single, rtol=1e-4, atol=1e-5)
+
+
+def _record_anchor(monkeypatch, learner) -> list:
+    """The anchor weight(s) at each update of `learner` (SAC or Population); None where it had no anchor."""
+    weights, original = [], learner.update
+
+    def update(self, batch):
+        weights.append(None if self.anchor is None else self.anchor_weight.tolist())
+        original(self, batch)
+
+    monkeypatch.setattr(learner, "update", update)
+    return weights
+
+
+def test_the_anchor_holds_through_the_warm_up_then_lets_go_over_anchor_steps(source, tmp_path, monkeypatch):
+    weights = _record_anchor(monkeypatch, SAC)
+    transfer = TransferConfig("policy", str(source), critic_warmup=50, actor_anchor=2.0, anchor_steps=100,
+                              zero_shot_episodes=0)
+    train(tiny_config(task=tiny_task("goal"), transfer=transfer), tmp_path / "run")
+    # Updates from env step 50 on (one each); the actor is frozen to step 100, then the weight falls to 0 at 200
+    # and the anchor is dropped.
+    steps = list(range(50, 301))
+    expected = [2.0 * min(1.0, max(0.0, 1 - (t - 100) / 100)) for t in steps]
+    got = dict(zip(steps, weights))
+    assert all(got[t] == pytest.approx(w) for t, w in zip(steps, expected) if t < 200)
+    assert all(got[t] is None for t in steps if t >= 200)
+
+
+def test_a_resumed_anchored_run_holds_to_the_source_actor(source, tmp_path, monkeypatch):
+    from test_training import crash_at
+    transfer = TransferConfig("policy", str(source), actor_anchor=1.0, anchor_steps=1000, zero_shot_episodes=0)
+    config = tiny_config(task=tiny_task("goal"), transfer=transfer)
+    crash_at(monkeypatch, 150, config, tmp_path)  # its checkpoint at 100 holds a moved actor
+    run = Run(config, tmp_path)
+    run.start()
+    reference = _source_agent(source)
+    for a, b in zip(run.agent.anchor.parameters(), reference.actor.parameters()):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert any(not torch.equal(a, b) for a, b in zip(run.agent.actor.parameters(), reference.actor.parameters()))
+    run.close()
+
+
+def test_a_population_lets_its_anchors_go_together(source, tmp_path, monkeypatch):
+    from trifinger_mj.training import train_population
+    weights = _record_anchor(monkeypatch, Population)
+    configs = [tiny_config(seed=k, total_steps=150, task=tiny_task("goal"),
+                           transfer=TransferConfig("policy", str(source), actor_anchor=a, anchor_steps=50,
+                                                   zero_shot_episodes=0)) for k, a in ((0, 1.0), (1, 3.0))]
+    train_population(configs, [tmp_path / "a", tmp_path / "b"])
+    assert weights[0] == pytest.approx([1.0, 3.0]) and weights[25] == pytest.approx([0.5, 1.5])
+    assert weights[-1] is None and weights.count(None) == 101 - 50
+    unanchored = dataclasses.replace(configs[1], transfer=TransferConfig("policy", str(source), zero_shot_episodes=0))
+    with pytest.raises(ValueError, match="transfer.actor_anchor"):
+        train_population([configs[0], unanchored], [tmp_path / "c", tmp_path / "d"])
+
+
+def test_bad_anchor_settings_name_the_value():
+    with pytest.raises(ValueError, match="transfer.actor_anchor"):
+        TransferConfig("policy", "s", actor_anchor=-1.0, anchor_steps=10)
+    with pytest.raises(ValueError, match="transfer.anchor_steps > 0"):
+        TransferConfig("policy", "s", actor_anchor=1.0)
+    with pytest.raises(ValueError, match="transfer.mode is 'none'"):
+        TransferConfig(actor_anchor=1.0, anchor_steps=10)

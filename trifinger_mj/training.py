@@ -44,7 +44,7 @@ from trifinger_mj.env import EnvBatch, PhysicsError, Step
 from trifinger_mj.evaluation import GRASP_MEASURES, run_episodes, summarize
 from trifinger_mj.run_lock import RunLock
 from trifinger_mj.run_log import RunLog
-from trifinger_mj.transfer import apply_transfer, load_source_replay
+from trifinger_mj.transfer import apply_transfer, load_source_replay, source_actor
 
 CONFIRM_SEED_OFFSET = 5_000  # stop_at's confirmation episodes: eval.seed + this on (the study's final ones: 20000)
 RECENT_EPISODES = 20  # episodes in the console's and TensorBoard's rolling success rate
@@ -154,6 +154,8 @@ class Run:
             if self.transfer_info["mode"] != "none":
                 self.progress.critic_warmup_until = cfg.learning_starts + config.transfer.critic_warmup
                 self.progress.critic_pretrain_left = config.transfer.critic_pretrain
+            if config.transfer.actor_anchor:
+                self.agent.set_anchor(self.agent.actor)  # the actor just loaded
             if config.transfer.zero_shot_episodes:  # the agent before any update: loaded, or a fresh one's
                 self.transfer_info["zero_shot"] = self._evaluate_agent(config.transfer.zero_shot_episodes,
                                                                        config.eval.seed)
@@ -226,6 +228,8 @@ class Run:
         self.progress.stopped = None  # a stopped run resumed is one extended past its stop (finished_summary)
         self.curriculum.load_state_dict(extra["curriculum"])
         self.transfer_info = extra["transfer"]
+        if self.anchor_weight() > 0:  # not in the checkpoint: the anchor is the source's actor, read again
+            self.agent.set_anchor(source_actor(self.agent, self.transfer_info["checkpoint"]))
         self.env.action_space.np_random.bit_generator.state = extra["rng"]["warmup"]
         self.env.set_distribution(config.task.stages[self.curriculum.stage_name])
         self.env.np_random.bit_generator.state = extra["rng"]["env"]
@@ -291,6 +295,14 @@ class Run:
     def actor_frozen(self) -> bool:
         """In a transfer's critic warm-up: updates train the critic alone."""
         return self.progress.env_steps < self.progress.critic_warmup_until
+
+    def anchor_weight(self) -> float:
+        """transfer.actor_anchor while the actor is frozen, then falling linearly to 0 over anchor_steps."""
+        anchor = self.config.transfer
+        if not anchor.actor_anchor:
+            return 0.0
+        released = (self.progress.env_steps - self.progress.critic_warmup_until) / anchor.anchor_steps
+        return anchor.actor_anchor * min(1.0, max(0.0, 1.0 - released))
 
     def take_critic_pretrain(self) -> int:
         """The critic-only updates owed before the first regular one (transfer.critic_pretrain), once."""
@@ -512,6 +524,12 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
                             for _ in range(owed):
                                 agent.update(run.sampler.sample(batch_size))
                         agent.set_actor_frozen(run.actor_frozen())
+                        if agent.anchor is not None:
+                            weight = run.anchor_weight()
+                            if weight > 0:
+                                agent.set_anchor_weight(weight)
+                            else:  # the anchor has let go: stop computing it
+                                agent.set_anchor(None)
                         for _ in range(updates):
                             agent.update(run.sampler.sample(batch_size))
                         run.spend_updates(updates)
@@ -583,10 +601,13 @@ def _check_lockstep(configs: Sequence[TrainConfig]) -> None:
                                            ("transfer.critic_warmup", c.transfer.critic_warmup,
                                             first.transfer.critic_warmup),
                                            ("transfer.critic_pretrain", c.transfer.critic_pretrain,
-                                            first.transfer.critic_pretrain)) if a != b]
+                                            first.transfer.critic_pretrain),
+                                           ("transfer.actor_anchor", bool(c.transfer.actor_anchor),
+                                            bool(first.transfer.actor_anchor))) if a != b]
         if differs:
             raise ValueError(f"population member {k} (seed={c.seed}) differs from member 0 in {differs}; members "
-                             "step in lockstep and must share the task, batch size, update rate, threads and critic warm-up")
+                             "step in lockstep and must share the task, batch size, update rate, threads, critic warm-up and "
+                             "whether the actor is anchored (transfer.actor_anchor)")
 
 
 def _empty_batch(members: int, agent: SAC, batch_size: int) -> Batch:
@@ -657,6 +678,11 @@ def _population_loop(runs: list[Run], population: Population) -> None:
                             _sample_all(runs, batch)
                             population.update(batch)
                     population.set_actor_frozen(any(runs[k].actor_frozen() for k in active))
+                    if population.anchor is not None:
+                        weights = [run.anchor_weight() for run in runs]
+                        population.set_anchor_weights(weights)
+                        if not any(weights):  # the anchors have let go: stop computing them
+                            population.set_anchors([None] * len(runs))
                     for _ in range(updates):
                         _sample_all(runs, batch)
                         population.update(batch)

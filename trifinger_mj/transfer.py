@@ -11,7 +11,8 @@ On top of the mode, what else comes along (TransferConfig; docs/training.md#tran
 to the curves): the loaded networks' Adam state (``optimizer``), the temperature (``temperature``), a
 critic warm-up with the actor frozen (``critic_warmup`` env steps, and ``critic_pretrain`` updates at once
 before the first regular one: the critic learns the loaded policy's values before the policy follows it),
-and the source run's replay buffer, relabelled
+an anchor that holds the released actor near the loaded one (``actor_anchor``, a KL term whose weight falls
+to 0 over ``anchor_steps``), and the source run's replay buffer, relabelled
 with this run's reward, sampled beside the new data (``replay``, ``replay_fraction``). All off, the
 settings are the paper's SB3 pipeline: load the parts and learn on fresh data.
 """
@@ -45,6 +46,8 @@ class TransferConfig:
     replay: bool = False  # the source run's replay buffer (checkpoints/replay.pt), relabelled with this reward
     replay_fraction: float | None = 0.5  # share of every batch from the source's buffer; None: uniform over both
     zero_shot_episodes: int = 0  # evaluate the agent (loaded or fresh) on the target task before any update (0: no)
+    actor_anchor: float = 0.0  # weight of the KL to the loaded actor in the actor loss once it moves (0: none)
+    anchor_steps: int = 0  # env steps over which that weight falls linearly to 0, from the actor's release
 
     def __post_init__(self) -> None:
         # Types only: whether the source exists and holds a checkpoint is checked before a run trains
@@ -61,7 +64,16 @@ class TransferConfig:
             ("replay_fraction", lambda v: v is None or (isinstance(v, float) and 0.0 < v < 1.0),
              "null (uniform over both buffers) or a number with 0 < replay_fraction < 1"),
             ("zero_shot_episodes", non_negative_int, "a non-negative integer (0: no zero-shot evaluation)"),
+            ("actor_anchor", lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < float("inf"),
+             "a non-negative number (0: no anchor)"),
+            ("anchor_steps", non_negative_int, "a non-negative integer number of env steps"),
         ], lambda name: getattr(self, name))
+        if self.actor_anchor and not self.anchor_steps:
+            raise ValueError(f"transfer.actor_anchor={self.actor_anchor} needs transfer.anchor_steps > 0: the env "
+                             "steps over which the anchor's weight falls to 0")
+        if self.actor_anchor and self.mode == "none":
+            raise ValueError(f"transfer.actor_anchor={self.actor_anchor} holds the actor near a loaded one; "
+                             "transfer.mode is 'none': pick whole or policy, or set transfer.actor_anchor=0")
         if self.mode not in MODES:
             raise ValueError(f"transfer.mode={self.mode!r} is unknown; allowed: {list(MODES)}")
         if self.mode != "none" and not self.source:
@@ -120,6 +132,17 @@ def apply_transfer(agent: SAC, config: TransferConfig) -> dict:
     source_steps = int(loaded.counters.get("env_steps", 0))
     return {"mode": config.mode, "checkpoint": str(path.resolve()), "parts": list(loaded.parts),
             "source_env_steps": source_steps}
+
+
+def source_actor(agent: SAC, checkpoint: str | Path) -> torch.nn.Module:
+    """The source checkpoint's actor, built like ``agent``'s (the anchor of a resumed run)."""
+    twin = SAC(agent.obs_dim, agent.act_dim, agent.config, agent.action_low.numpy(), agent.action_high.numpy())
+    try:
+        load(checkpoint, twin, ("actor",))
+    except (OSError, ValueError) as err:
+        raise ValueError(f"transfer.actor_anchor: the anchor is the source's actor, and {checkpoint} does not give "
+                         f"it ({str(err).splitlines()[0]}); put the source back or set transfer.actor_anchor=0") from None
+    return twin.actor
 
 
 def source_replay_path(checkpoint: Path) -> Path:

@@ -11,3 +11,5 @@ critic_pretrain: 0          # critic-only gradient updates at once, before the f
 replay: false               # the source run's replay buffer (checkpoints/replay.pt), relabelled with this reward
 replay_fraction: 0.5        # share of every batch from it (RLPD's symmetric sampling); null: uniform over both
 zero_shot_episodes: 0       # evaluate the agent (loaded or fresh) on the target task before any update (0: no)
+actor_anchor: 0.0           # weight of a KL to the loaded actor in the actor's loss (x mean |Q|; 0: none)
+anchor_steps: 0             # env steps over which that weight falls linearly to 0, from the actor's release

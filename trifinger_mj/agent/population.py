@@ -28,6 +28,8 @@ from trifinger_mj.agent.sac import (
     SAC,
     GraphedUpdates,
     actor_loss,
+    anchor_kl,
+    anchored_actor_loss,
     clear_grads,
     critic_loss,
     polyak_update,
@@ -214,6 +216,10 @@ class Population(GraphedUpdates):
         ]
         self.num_updates = [0] * members
         self.actor_frozen = False  # critic-only updates for every member (SAC.set_actor_frozen)
+        self.anchor: StackedActor | None = None
+        self.anchor_weight = torch.zeros(members, device=self.device)
+        if any(a.anchor is not None for a in agents):
+            self.set_anchors([a.anchor for a in agents])
         self._metric_sums = torch.zeros(members, len(METRIC_NAMES), device=self.device)
         self._metric_count = 0
         for k, agent in enumerate(agents):
@@ -266,6 +272,26 @@ class Population(GraphedUpdates):
             self.discard_graph()
         self.actor_frozen = frozen
 
+    @torch.no_grad()
+    def set_anchors(self, actors: Sequence[Actor | None]) -> None:
+        """SAC.set_anchor for every member at once: all anchored (one actor each) or none (all None)."""
+        self.discard_graph()
+        if all(a is None for a in actors):
+            self.anchor = None
+            return
+        if any(a is None for a in actors):
+            raise ValueError("a Population anchors all its members or none (transfer.actor_anchor must be shared)")
+        low, high = self.actor.action_bias - self.actor.action_scale, self.actor.action_bias + self.actor.action_scale
+        anchor = StackedActor(actors, low.cpu(), high.cpu())
+        for (stacked, view), k_params in zip(anchor.params_and_views(), zip(*(a.parameters() for a in actors))):
+            for k, m in enumerate(k_params):
+                view(stacked, k).copy_(m)
+        self.anchor = anchor.to(self.device).requires_grad_(False)
+
+    def set_anchor_weights(self, weights: Sequence[float]) -> None:
+        """Each member's anchor weight (SAC.set_anchor_weight), in a device tensor a captured graph reads."""
+        self.anchor_weight.copy_(torch.as_tensor(list(weights), dtype=torch.float32, device=self.device))
+
     def update(self, batch: Batch) -> None:
         """One gradient step for every member; ``batch`` has a leading member axis ([K, B, ...])."""
         if self.config.cuda_graph:
@@ -294,6 +320,11 @@ class Population(GraphedUpdates):
             action, log_prob = self.actor.sample(batch.obs)
             q_pi = self._q(self.critic, batch.obs, action, detach_params=True)
             loss_pi = actor_loss(log_prob, q_pi, alpha)
+            if self.anchor is not None:
+                with torch.no_grad():
+                    anchor_mean, anchor_log_std = self.anchor(batch.obs)
+                kl = anchor_kl(*self.actor(batch.obs), anchor_mean, anchor_log_std)
+                loss_pi = anchored_actor_loss(loss_pi, q_pi, kl, self.anchor_weight)
             loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
         if not self.actor_frozen:
             clear_grads(self._actor_params + [self.log_alpha])

@@ -68,6 +68,24 @@ def actor_loss(log_prob: torch.Tensor, q_pi: torch.Tensor, alpha: torch.Tensor) 
     return (alpha * log_prob - q_pi.amin(-2)).mean(-1)
 
 
+def anchor_kl(mean: torch.Tensor, log_std: torch.Tensor, anchor_mean: torch.Tensor,
+              anchor_log_std: torch.Tensor) -> torch.Tensor:
+    """KL(anchor || policy) per observation, averaged over the batch (the last axis but one): the Gaussians
+    before the tanh, which equals the squashed policies' KL, the squashing being the same bijection for both.
+    Inputs are [..., B, act_dim]; a population's [K, B, act_dim] gives one value per member."""
+    var_ratio = torch.exp(2.0 * (anchor_log_std - log_std))
+    shift = (anchor_mean - mean) * torch.exp(-log_std)
+    return (log_std - anchor_log_std + 0.5 * (var_ratio + shift * shift - 1.0)).sum(-1).mean(-1)
+
+
+def anchored_actor_loss(loss_pi: torch.Tensor, q_pi: torch.Tensor, kl: torch.Tensor,
+                        weight: torch.Tensor) -> torch.Tensor:
+    """The actor loss plus ``weight`` x the KL to the anchor, scaled by the batch's mean |Q| (TD3+BC's
+    normalisation), so that the weight means the same whatever the reward's scale: at weight 1 a unit of KL
+    costs as much as losing the whole mean Q value."""
+    return loss_pi + weight * q_pi.amin(-2).abs().mean(-1).detach() * kl
+
+
 def temperature_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: float) -> torch.Tensor:
     """-log(alpha) (log pi + target entropy): alpha rises while the entropy is below target (one loss per
     member of a population, whose ``log_alpha`` is [K])."""
@@ -232,6 +250,8 @@ class SAC(GraphedUpdates):
 
         self.num_updates = 0
         self.actor_frozen = False  # critic-only updates (set_actor_frozen)
+        self.anchor: Actor | None = None  # a frozen policy the actor is held near (set_anchor)
+        self.anchor_weight = torch.zeros((), device=self.device)  # a tensor: a captured graph reads its value
         self._metric_sums = torch.zeros(len(METRIC_NAMES), device=self.device)
         self._critic_metric_rows = torch.tensor([METRIC_NAMES.index(n) for n in CRITIC_METRICS], device=self.device)
         self._metric_count = 0
@@ -282,6 +302,16 @@ class SAC(GraphedUpdates):
             self.discard_graph()
         self.actor_frozen = frozen
 
+    def set_anchor(self, actor: Actor | None) -> None:
+        """Hold the actor near a frozen copy of ``actor`` (a policy-only transfer's source): the actor loss
+        gains anchor_weight x mean|Q| x KL(anchor || actor) (anchored_actor_loss); None removes it."""
+        self.discard_graph()
+        self.anchor = None if actor is None else copy.deepcopy(actor).requires_grad_(False).to(self.device)
+
+    def set_anchor_weight(self, weight: float) -> None:
+        """The anchor's weight from the next update on (the train loop lowers it to 0: transfer.anchor_steps)."""
+        self.anchor_weight.fill_(weight)
+
     def update(self, batch: Batch) -> None:
         """One gradient step on every network; with ``cuda_graph`` a replay of the captured step."""
         if self.config.cuda_graph:
@@ -330,6 +360,11 @@ class SAC(GraphedUpdates):
                 action, log_prob = self.actor.sample(batch.obs)
                 q_pi = self.critic(batch.obs, action, detach_params=True)
                 loss_pi = actor_loss(log_prob, q_pi, alpha)
+                if self.anchor is not None:
+                    with torch.no_grad():
+                        anchor_mean, anchor_log_std = self.anchor(batch.obs)
+                    kl = anchor_kl(*self.actor(batch.obs), anchor_mean, anchor_log_std)
+                    loss_pi = anchored_actor_loss(loss_pi, q_pi, kl, self.anchor_weight)
                 loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
             if not self.actor_frozen:
                 clear_grads(self._actor_params + [self.log_alpha])

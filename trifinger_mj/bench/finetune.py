@@ -75,6 +75,14 @@ VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets 
                         "the buffer 50/50: transfer=policy",
                         ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
                          "transfer.replay=true"]),
+    "policy_pretrain_warmup": ("policy-only as policy_pretrain, then 10 k env steps of critic-only updates on the "
+                               "loaded policy's own data before the actor moves",
+                               ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
+                                "transfer.replay=true", "transfer.critic_warmup=10000"]),
+    "policy_anchor": ("policy-only as policy_pretrain, the released actor held near the loaded one by a KL term "
+                      "(weight 1 x mean|Q|) falling to 0 over 10 k env steps",
+                      ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
+                       "transfer.replay=true", "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000"]),
     "policy_pretrain_fresh": ("policy-only, 20 k critic-only updates at once on the source's buffer, "
                               "the buffer 50/50, a fresh temperature",
                               ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.replay=true"]),
