@@ -496,3 +496,15 @@ def test_bad_anchor_settings_name_the_value():
         TransferConfig("policy", "s", actor_anchor=1.0)
     with pytest.raises(ValueError, match="transfer.mode is 'none'"):
         TransferConfig(actor_anchor=1.0, anchor_steps=10)
+
+
+def test_an_anchor_with_a_floor_keeps_its_final_weight(source, tmp_path, monkeypatch):
+    weights = _record_anchor(monkeypatch, SAC)
+    transfer = TransferConfig("policy", str(source), actor_anchor=1.0, anchor_steps=100, anchor_final=0.25,
+                              zero_shot_episodes=0)
+    train(tiny_config(task=tiny_task("goal"), transfer=transfer), tmp_path / "run")
+    got = dict(zip(range(50, 301), weights))  # released at learning_starts (50)
+    assert got[50] == pytest.approx(1.0) and got[100] == pytest.approx(0.625)
+    assert all(got[t] == pytest.approx(0.25) for t in range(150, 301))
+    with pytest.raises(ValueError, match="transfer.anchor_final"):
+        TransferConfig("policy", "s", actor_anchor=1.0, anchor_steps=10, anchor_final=2.0)

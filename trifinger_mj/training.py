@@ -297,12 +297,13 @@ class Run:
         return self.progress.env_steps < self.progress.critic_warmup_until
 
     def anchor_weight(self) -> float:
-        """transfer.actor_anchor while the actor is frozen, then falling linearly to 0 over anchor_steps."""
+        """transfer.actor_anchor while the actor is frozen, then falling linearly to anchor_final over
+        anchor_steps, and anchor_final from then on."""
         anchor = self.config.transfer
         if not anchor.actor_anchor:
             return 0.0
-        released = (self.progress.env_steps - self.progress.critic_warmup_until) / anchor.anchor_steps
-        return anchor.actor_anchor * min(1.0, max(0.0, 1.0 - released))
+        released = min(1.0, max(0.0, (self.progress.env_steps - self.progress.critic_warmup_until) / anchor.anchor_steps))
+        return anchor.actor_anchor + (anchor.anchor_final - anchor.actor_anchor) * released
 
     def take_critic_pretrain(self) -> int:
         """The critic-only updates owed before the first regular one (transfer.critic_pretrain), once."""

@@ -12,7 +12,7 @@ to the curves): the loaded networks' Adam state (``optimizer``), the temperature
 critic warm-up with the actor frozen (``critic_warmup`` env steps, and ``critic_pretrain`` updates at once
 before the first regular one: the critic learns the loaded policy's values before the policy follows it),
 an anchor that holds the released actor near the loaded one (``actor_anchor``, a KL term whose weight falls
-to 0 over ``anchor_steps``), and the source run's replay buffer, relabelled
+to ``anchor_final`` over ``anchor_steps``), and the source run's replay buffer, relabelled
 with this run's reward, sampled beside the new data (``replay``, ``replay_fraction``). All off, the
 settings are the paper's SB3 pipeline: load the parts and learn on fresh data.
 """
@@ -47,7 +47,8 @@ class TransferConfig:
     replay_fraction: float | None = 0.5  # share of every batch from the source's buffer; None: uniform over both
     zero_shot_episodes: int = 0  # evaluate the agent (loaded or fresh) on the target task before any update (0: no)
     actor_anchor: float = 0.0  # weight of the KL to the loaded actor in the actor loss once it moves (0: none)
-    anchor_steps: int = 0  # env steps over which that weight falls linearly to 0, from the actor's release
+    anchor_steps: int = 0  # env steps over which that weight falls linearly to anchor_final, from the actor's release
+    anchor_final: float = 0.0  # the weight from then on (0: the anchor lets go)
 
     def __post_init__(self) -> None:
         # Types only: whether the source exists and holds a checkpoint is checked before a run trains
@@ -67,6 +68,8 @@ class TransferConfig:
             ("actor_anchor", lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < float("inf"),
              "a non-negative number (0: no anchor)"),
             ("anchor_steps", non_negative_int, "a non-negative integer number of env steps"),
+            ("anchor_final", lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
+             and 0 <= v <= self.actor_anchor, f"a number from 0 to transfer.actor_anchor={self.actor_anchor}"),
         ], lambda name: getattr(self, name))
         if self.actor_anchor and not self.anchor_steps:
             raise ValueError(f"transfer.actor_anchor={self.actor_anchor} needs transfer.anchor_steps > 0: the env "

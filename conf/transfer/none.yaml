@@ -12,4 +12,5 @@ replay: false               # the source run's replay buffer (checkpoints/replay
 replay_fraction: 0.5        # share of every batch from it (RLPD's symmetric sampling); null: uniform over both
 zero_shot_episodes: 0       # evaluate the agent (loaded or fresh) on the target task before any update (0: no)
 actor_anchor: 0.0           # weight of a KL to the loaded actor in the actor's loss (x mean |Q|; 0: none)
-anchor_steps: 0             # env steps over which that weight falls linearly to 0, from the actor's release
+anchor_steps: 0             # env steps over which that weight falls linearly to anchor_final, from the actor's release
+anchor_final: 0.0           # the weight from then on (0: the anchor lets go)

@@ -63,6 +63,10 @@ VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets 
                   ["transfer=whole_paper", "transfer.replay=true", "lr=0.00055"]),
     "replay_warmup_lr": ("whole-model, the source's buffer 50/50, 5 k steps of critic warm-up, lr 5.5e-4",
                          ["transfer=whole_paper", "transfer.replay=true", "transfer.critic_warmup=5000", "lr=0.00055"]),
+    "replay_warmup_anchor": ("whole-model as replay_warmup, the released actor held near the loaded one by a KL "
+                             "term (weight 1 x mean|Q|) falling to 0.1 over 10 k env steps and held there",
+                             ["transfer=whole_paper", "transfer.replay=true", "transfer.critic_warmup=5000",
+                              "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000", "transfer.anchor_final=0.1"]),
     "replay_pretrain": ("whole-model, 10 k critic-only updates at once, the source's buffer 50/50",
                         ["transfer=whole_paper", "transfer.critic_pretrain=10000", "transfer.replay=true"]),
     "policy_paper": ("policy-only, the paper's: fresh critic and temperature", ["transfer=policy_paper"]),
@@ -83,6 +87,11 @@ VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets 
                       "(weight 1 x mean|Q|) falling to 0 over 10 k env steps",
                       ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
                        "transfer.replay=true", "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000"]),
+    "policy_anchor_floor": ("policy-only as policy_anchor, the anchor's weight falling from 1 to 0.1 over 10 k env "
+                            "steps and held there",
+                            ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
+                             "transfer.replay=true", "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000",
+                             "transfer.anchor_final=0.1"]),
     "policy_pretrain_fresh": ("policy-only, 20 k critic-only updates at once on the source's buffer, "
                               "the buffer 50/50, a fresh temperature",
                               ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.replay=true"]),
