@@ -321,10 +321,12 @@ def test_stop_metric_is_checked_against_the_task():
                 stop_metric="grasp_success_mean")
 
 
-@pytest.mark.parametrize("capacity, steps", [(1000, 230), (100, 230), (100, 237)])  # wrapped; mid-episode end
+# mid-episode ends, wrapped or not; and runs that ended with an episode (the window empty), as a study's do
+@pytest.mark.parametrize("capacity, steps", [(1000, 230), (100, 230), (100, 237), (1000, 250), (250, 250), (100, 250)])
 def test_n_step_returns_are_relabelled_from_the_observations(capacity, steps):
     """A 3-step buffer filled under one reward and relabelled with another equals one filled under the other
-    from the start: over episode ends, a ring that wrapped and a run that stopped mid-episode."""
+    from the start: over episode ends, a ring that wrapped, a run that stopped mid-episode and one that stopped
+    at an episode's end."""
     rng = np.random.default_rng(3)
     transitions, obs = [], rng.normal(size=4).astype(np.float32)
     for t in range(steps):  # 25-step episodes, each from a fresh first observation
@@ -508,3 +510,18 @@ def test_an_anchor_with_a_floor_keeps_its_final_weight(source, tmp_path, monkeyp
     assert all(got[t] == pytest.approx(0.25) for t in range(150, 301))
     with pytest.raises(ValueError, match="transfer.anchor_final"):
         TransferConfig("policy", "s", actor_anchor=1.0, anchor_steps=10, anchor_final=2.0)
+
+
+@pytest.mark.parametrize("preset, expected", [
+    ("whole", dict(mode="whole", replay=True, critic_warmup=5000, critic_pretrain=0, actor_anchor=1.0,
+                   anchor_steps=10000, anchor_final=0.1)),
+    ("policy", dict(mode="policy", replay=True, temperature="source", critic_pretrain=20000, actor_anchor=1.0,
+                    anchor_steps=10000, anchor_final=0.1)),
+    ("whole_paper", dict(mode="whole", replay=False, critic_warmup=0, actor_anchor=0.0)),
+    ("policy_paper", dict(mode="policy", replay=False, critic_pretrain=0, actor_anchor=0.0, temperature=None)),
+])
+def test_the_transfer_presets_are_the_measured_settings(preset, expected):
+    # docs/transfer.md: bench finetune's replay_warmup_anchor and policy_anchor_floor, and the paper's pipeline.
+    from test_train_cli import composed
+    transfer = composed([f"transfer={preset}", "transfer.source=somewhere"]).transfer
+    assert {k: getattr(transfer, k) for k in expected} == expected

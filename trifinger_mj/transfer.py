@@ -208,12 +208,13 @@ def relabel_n_step(state: dict, relabel: Callable[[np.ndarray, np.ndarray], np.n
     window = state.get("window") or {}
     waiting = [window[k].numpy() for k in ("obs", "next_obs")] if len(window.get("obs", ())) else [obs[:0]] * 2
     later = np.concatenate([obs, waiting[0], waiting[1][-1:]])
-    # s_(t+k) is the observation k rows on, or, where the episode ended at the row k - 1 on, that row's s'.
+    # s_(t+k) is the observation k rows on, or, where the episode ended at the row k - 1 on, that row's s'
+    # (so a buffer whose newest row ended an episode, its window empty, needs nothing after it).
     last = np.arange(size) + steps - 1
-    if last.max(initial=0) >= len(later) - 1:
-        raise ValueError("its newest rows need steps that are not in it, so their steps cannot be recovered")
     ends = (last < size) & (steps[np.minimum(last, size - 1)] == 1)
-    reached = np.where(ends[:, None], next_obs[np.minimum(last, size - 1)], later[last + 1])
+    if np.any(~ends & (last + 1 >= len(later))):
+        raise ValueError("its newest rows need steps that are not in it, so their steps cannot be recovered")
+    reached = np.where(ends[:, None], next_obs[np.minimum(last, size - 1)], later[np.minimum(last + 1, len(later) - 1)])
     if not np.array_equal(reached, next_obs):
         raise ValueError("its rows are not in the order their episodes ran, so their steps cannot be recovered")
     # Each step's reward, the waiting ones included: a row's s_(t+1) is the next row's (its own s' at k = 1).
