@@ -309,7 +309,7 @@ class SAC(GraphedUpdates):
         self.anchor = None if actor is None else copy.deepcopy(actor).requires_grad_(False).to(self.device)
 
     def set_anchor_weight(self, weight: float) -> None:
-        """The anchor's weight from the next update on (the train loop lowers it to 0: transfer.anchor_steps)."""
+        """The anchor's weight from the next update on (the train loop follows transfer.anchor_steps/_final)."""
         self.anchor_weight.fill_(weight)
 
     def update(self, batch: Batch) -> None:

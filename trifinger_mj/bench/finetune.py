@@ -57,14 +57,14 @@ VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets 
                        ["transfer=whole_paper", "transfer.replay=true", "transfer.replay_fraction=null"]),
     "warmup": ("whole-model, 5 k steps of critic warm-up (actor frozen)",
                ["transfer=whole_paper", "transfer.critic_warmup=5000"]),
-    "replay_warmup": ("whole-model, the source's buffer 50/50 and 5 k steps of critic warm-up: transfer=whole",
+    "replay_warmup": ("whole-model, the source's buffer 50/50 and 5 k steps of critic warm-up",
                       ["transfer=whole_paper", "transfer.replay=true", "transfer.critic_warmup=5000"]),
     "replay_lr": ("whole-model, the source's buffer 50/50, the learning rate where the source ended (5.5e-4)",
                   ["transfer=whole_paper", "transfer.replay=true", "lr=0.00055"]),
     "replay_warmup_lr": ("whole-model, the source's buffer 50/50, 5 k steps of critic warm-up, lr 5.5e-4",
                          ["transfer=whole_paper", "transfer.replay=true", "transfer.critic_warmup=5000", "lr=0.00055"]),
     "replay_warmup_anchor": ("whole-model as replay_warmup, the released actor held near the loaded one by a KL "
-                             "term (weight 1 x mean|Q|) falling to 0.1 over 10 k env steps and held there",
+                             "term (weight 1 x mean|Q|) falling to 0.1 over 10 k env steps and held there: transfer=whole",
                              ["transfer=whole_paper", "transfer.replay=true", "transfer.critic_warmup=5000",
                               "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000", "transfer.anchor_final=0.1"]),
     "replay_pretrain": ("whole-model, 10 k critic-only updates at once, the source's buffer 50/50",
@@ -76,7 +76,7 @@ VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets 
                       ["transfer=policy_paper", "transfer.critic_warmup=5000", "transfer.temperature=source",
                        "transfer.replay=true"]),
     "policy_pretrain": ("policy-only, 20 k critic-only updates at once on the source's buffer, its temperature, "
-                        "the buffer 50/50: transfer=policy",
+                        "the buffer 50/50",
                         ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
                          "transfer.replay=true"]),
     "policy_pretrain_warmup": ("policy-only as policy_pretrain, then 10 k env steps of critic-only updates on the "
@@ -88,7 +88,7 @@ VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets 
                       ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
                        "transfer.replay=true", "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000"]),
     "policy_anchor_floor": ("policy-only as policy_anchor, the anchor's weight falling from 1 to 0.1 over 10 k env "
-                            "steps and held there",
+                            "steps and held there: transfer=policy",
                             ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
                              "transfer.replay=true", "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000",
                              "transfer.anchor_final=0.1"]),
