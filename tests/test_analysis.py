@@ -45,8 +45,8 @@ def test_metrics_against_the_baseline(sweep):
     whole, base, flat = results["transfer=whole"], results["transfer=none"], results["curriculum=two_stage"]
     ramp = np.linspace(0, 1, 100)
     expected_jump = np.mean(np.minimum(0.3 + ramp, 1.0)[:10]) - np.mean(0.8 * ramp[:10])
-    assert whole["jump_start"][0] == pytest.approx(expected_jump)  # identical seeds: zero-width intervals
-    assert whole["jump_start"][1] == whole["jump_start"][2]
+    assert whole["jump_start"][0] == pytest.approx(expected_jump)  # identical seeds: no spread, no interval
+    assert np.isnan(whole["jump_start"][1]) and np.isnan(whole["jump_start"][2])
     assert base["jump_start"][0] == pytest.approx(0.0)
     assert whole["asymptotic_gain"][0] > 0.1
     assert whole["transfer_ratio"][0] > 1.0

@@ -1,6 +1,7 @@
-"""Transfer metrics on synthetic curves with known answers, and the bootstrap on known cases."""
+"""Transfer metrics on synthetic curves with known answers, and their t intervals against scipy's."""
 
 import numpy as np
+from scipy import stats as scipy_stats
 import pytest
 
 from trifinger_mj import metrics
@@ -38,16 +39,16 @@ def test_step_curve():
     np.testing.assert_array_equal(metrics.on_grid(STEPS, values, grid, 1), [np.nan, np.nan, 0.0, 1.0, 1.0])
 
 
-def test_bootstrap_known_cases():
-    assert metrics.bootstrap_ci([0.4, 0.4, 0.4]) == pytest.approx((0.4, 0.4, 0.4))
-    assert metrics.bootstrap_ci([0.7]) == (0.7, 0.7, 0.7)
-    assert all(np.isnan(metrics.bootstrap_ci([])))
-    samples = np.random.default_rng(0).normal(1.0, 2.0, 400)
-    mean, low, high = metrics.bootstrap_ci(samples)
-    half_width = 1.96 * samples.std() / np.sqrt(samples.size)  # the normal approximation
-    assert mean == pytest.approx(samples.mean())
-    assert low == pytest.approx(mean - half_width, abs=0.03) and high == pytest.approx(mean + half_width, abs=0.03)
-    assert metrics.bootstrap_ci(samples, seed=1) != (mean, low, high)  # resampling is seeded, not fixed
+def test_mean_ci_is_the_t_interval():
+    samples = np.array([0.2, 0.35, 0.5, 0.3])
+    mean, low, high = metrics.mean_ci(samples)
+    expected = scipy_stats.t.interval(0.95, 3, loc=samples.mean(), scale=scipy_stats.sem(samples))
+    assert mean == pytest.approx(samples.mean()) and (low, high) == pytest.approx(expected)
+    assert metrics.mean_ci([0.2, np.nan, 0.35, 0.5, 0.3]) == pytest.approx((mean, low, high))  # NaNs left out
+    for no_interval in ([0.7], [0.4, 0.4, 0.4]):  # one seed, or seeds that all agree
+        value, low, high = metrics.mean_ci(no_interval)
+        assert value == pytest.approx(no_interval[0]) and np.isnan(low) and np.isnan(high)
+    assert all(np.isnan(metrics.mean_ci([])))
 
 
 def test_time_to_threshold_counts_full_windows_only():
@@ -57,22 +58,36 @@ def test_time_to_threshold_counts_full_windows_only():
     assert metrics.time_to_threshold(STEPS[:3], np.ones(3), 0.5, 5) is None  # fewer episodes than a window
 
 
-def test_bootstrap_compare_resamples_both_groups():
+def test_compare_ci_is_welchs_interval_and_carries_both_spreads():
     rng = np.random.default_rng(0)
-    ours, baseline = rng.normal(1.0, 0.1, 10), rng.normal(0.5, 0.3, 10)
-    value, low, high = metrics.bootstrap_compare(ours, baseline)
-    assert value == pytest.approx(ours.mean() - baseline.mean()) and low < value < high
-    _, one_low, one_high = metrics.bootstrap_ci(ours - baseline.mean())  # the baseline taken as exact
+    ours, baseline = rng.normal(1.0, 0.1, 5), rng.normal(0.5, 0.3, 5)
+    value, low, high = metrics.compare_ci(ours, baseline)
+    expected = scipy_stats.ttest_ind(ours, baseline, equal_var=False).confidence_interval(0.95)
+    assert value == pytest.approx(ours.mean() - baseline.mean())
+    assert (low, high) == pytest.approx((expected.low, expected.high))
+    _, one_low, one_high = metrics.mean_ci(ours - baseline.mean())  # the baseline taken as exact
     assert high - low > 2 * (one_high - one_low)  # its spread (0.3) dominates ours (0.1)
-    assert metrics.bootstrap_compare(ours, baseline, ratio=True)[0] == pytest.approx(ours.mean() / baseline.mean())
-    assert metrics.bootstrap_compare([0.6], [0.2]) == pytest.approx((0.4, 0.4, 0.4))
-    assert all(np.isnan(metrics.bootstrap_compare([0.6], [])))
+    value, low, high = metrics.compare_ci([0.6], [0.2])
+    assert value == pytest.approx(0.4) and np.isnan(low)  # one seed each: no interval
+    assert all(np.isnan(metrics.compare_ci([0.6], [])))
+
+
+def test_the_ratios_interval_covers_the_true_ratio():
+    """On synthetic seeds with a known ratio of means (2.0), the 95 % interval covers it about 95 % of the time."""
+    rng = np.random.default_rng(4)
+    covered = []
+    for _ in range(2000):
+        value, low, high = metrics.compare_ci(rng.normal(0.6, 0.06, 5), rng.normal(0.3, 0.03, 5), ratio=True)
+        covered.append(low <= 2.0 <= high)
+    assert 0.92 <= np.mean(covered) <= 0.98
+    value, low, high = metrics.compare_ci([0.6, 0.66, 0.57], [0.3, 0.33, 0.28], ratio=True)
+    assert value == pytest.approx(np.mean([0.6, 0.66, 0.57]) / np.mean([0.3, 0.33, 0.28])) and low < value < high
 
 
 def test_a_ratio_against_a_baseline_without_area_is_not_a_number():
-    assert all(np.isnan(metrics.bootstrap_compare([0.5, 0.6], [0.0, 0.0], ratio=True)))
-    value, low, high = metrics.bootstrap_compare([0.5, 0.6], [0.0, 0.2], ratio=True)
-    assert value == pytest.approx(5.5) and np.isfinite(low) and np.isfinite(high)  # zero-area resamples left out
+    assert all(np.isnan(metrics.compare_ci([0.5, 0.6], [0.0, 0.0], ratio=True)))
+    value, low, high = metrics.compare_ci([0.5, 0.6], [0.0, 0.2], ratio=True)
+    assert value == pytest.approx(5.5) and np.isfinite(low) and np.isfinite(high)
 
 
 def test_window_mean_counts_the_episodes_ending_inside():

@@ -57,9 +57,12 @@ def test_intervals_cover_at_n5(method, sd_b, correlation):
 
 def test_coverage_catches_a_percentile_bootstrap_at_n3():
     """The simulation is sharp enough to fail a method that is too narrow: a percentile bootstrap of 3 vs 3."""
-    def bootstrap(a, b):
-        effect, low, high = metrics.bootstrap_compare(a, b, resamples=400)
-        return stats.Comparison("bootstrap", effect, low, high, *[float("nan")] * 4, 3, 3, 0.0, 0.0)
+    rng = np.random.default_rng(0)
+
+    def bootstrap(a, b):  # both groups resampled, the 2.5 and 97.5 percentiles of the difference of means
+        diffs = (a[rng.integers(0, len(a), (400, len(a)))].mean(1) - b[rng.integers(0, len(b), (400, len(b)))].mean(1))
+        low, high = np.percentile(diffs, [2.5, 97.5])
+        return stats.Comparison("bootstrap", a.mean() - b.mean(), low, high, *[float("nan")] * 4, 3, 3, 0.0, 0.0)
 
     assert stats.coverage(bootstrap, 3, 3, trials=600) < 0.9
 

@@ -3,7 +3,7 @@
 
 Groups runs by condition (a sweep's `<condition>/seed=<k>` folders, or each run on its own), computes per
 seed the jump start, time to threshold, asymptotic performance, area under the curve and transfer ratio
-against the baseline condition, summarises them across seeds with bootstrap 95 % confidence intervals,
+against the baseline condition, summarises them across seeds with 95 % t intervals (Welch's for differences),
 and writes report.md with the table, learning curves (mean and confidence band, stage-switch markers),
 per run the env steps and wall time to each of `--levels` (training curve and deterministic evaluations)
 and, where `python -m trifinger_mj.evaluate` was run, bars of in- and out-of-distribution success.
@@ -196,7 +196,7 @@ def per_seed_metrics(run: Run, window: int, threshold: float, count_source_steps
 
 def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float,
             count_source_steps: bool) -> dict[str, dict]:
-    """Per condition: per-seed metrics and their across-seed means with bootstrap CIs."""
+    """Per condition: per-seed metrics and their across-seed means with t intervals."""
     conditions: dict[str, list[Run]] = {}
     for run in runs:
         conditions.setdefault(run.condition, []).append(run)
@@ -212,13 +212,13 @@ def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float
         steps_to_threshold = [m["length"] if m["time_to_threshold"] is None else m["time_to_threshold"] for m in seeds]
         results[condition] = {
             "seeds": len(seeds),
-            "start": metrics.bootstrap_ci([m["start"] for m in seeds]),
-            "final": metrics.bootstrap_ci([m["final"] for m in seeds]),
-            "area": metrics.bootstrap_ci([m["area"] for m in seeds]),
+            "start": metrics.mean_ci([m["start"] for m in seeds]),
+            "final": metrics.mean_ci([m["final"] for m in seeds]),
+            "area": metrics.mean_ci([m["area"] for m in seeds]),
             "jump_start": against(seeds, base, "start", itself=itself),
             "asymptotic_gain": against(seeds, base, "final", itself=itself),
             "transfer_ratio": against(seeds, base, "area", ratio=True, itself=itself),
-            "time_to_threshold": metrics.bootstrap_ci(steps_to_threshold) if reached else (np.nan, np.nan, np.nan),
+            "time_to_threshold": metrics.mean_ci(steps_to_threshold) if reached else (np.nan, np.nan, np.nan),
             "reached": reached,
             "per_seed": seeds,
         }
@@ -227,10 +227,10 @@ def analyze(runs: list[Run], baseline: str | None, window: int, threshold: float
 
 def against(seeds: list[dict], base: list[dict], key: str, ratio: bool = False,
             itself: bool = False) -> tuple[float, float, float]:
-    """A condition's mean minus (or over) the baseline's, with a bootstrap CI that resamples both."""
+    """A condition's mean minus (or over) the baseline's, with Welch's interval (the log ratio's for a ratio)."""
     if itself:  # the baseline against itself: exactly no difference, not two resamplings of one group
         return (1.0, 1.0, 1.0) if ratio else (0.0, 0.0, 0.0)
-    return metrics.bootstrap_compare([m[key] for m in seeds], [m[key] for m in base], ratio=ratio)
+    return metrics.compare_ci([m[key] for m in seeds], [m[key] for m in base], ratio=ratio)
 
 
 def learning_speed(run: Run, levels: list[float], window: int) -> dict[float, dict[str, float | None]]:
@@ -258,6 +258,8 @@ def _ci(value: tuple[float, float, float], digits: int = 3) -> str:
     mean, low, high = value
     if np.isnan(mean):
         return "n/a"
+    if np.isnan(low):
+        return f"{mean:.{digits}f} [n/a]"
     return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
@@ -278,7 +280,7 @@ def plot_curves(runs: list[Run], window: int, metric: str, path: Path, points: i
         grid = np.linspace(max(r.steps[0] for r in group), min(r.steps[-1] for r in group), points)
         curves = np.array([metrics.on_grid(r.steps, r.values, grid, window) for r in group])
         mean = np.nanmean(curves, axis=0)
-        bands = np.array([metrics.bootstrap_ci(curves[:, i], resamples=1000)[1:] for i in range(points)])
+        bands = np.array([metrics.mean_ci(curves[:, i])[1:] for i in range(points)])
         ax.plot(grid, mean, color=color, label=f"{condition} (n={len(group)})")
         ax.fill_between(grid, bands[:, 0], bands[:, 1], color=color, alpha=0.2, linewidth=0)
         for switch in sorted({s for r in group for s in r.switches}):
@@ -342,7 +344,7 @@ def plot_evaluation(runs: list[Run], path: Path) -> bool:
         for condition in conditions:
             values = [r.evaluation[split]["fractional_success_mean"] for r in runs
                       if r.condition == condition and split in r.evaluation]
-            mean, low, high = metrics.bootstrap_ci(values)
+            mean, low, high = metrics.mean_ci(values)
             means.append(mean)
             errors.append([mean - low, high - mean])
         x = np.arange(len(conditions)) + (j - (len(splits) - 1) / 2) * width
@@ -371,9 +373,10 @@ def write_report(results: dict, runs: list[Run], args: argparse.Namespace, out: 
                                                       else "not counted."),
         "- Earlier curriculum stages are " + ("dropped; steps count from the final stage's start."
                                               if args.target_stage_only else "part of the curve."),
-        "- Values: mean across seeds [95 % percentile-bootstrap CI; for differences and ratios against the "
-        "baseline both groups are resampled]. Start: the first episodes of the final stage. Area: mean of the "
-        "smoothed curve over the whole run.",
+        "- Values: mean across seeds [95 % t interval: one-sample for a condition's own values, Welch's for a "
+        "difference from the baseline, the log ratio's for a ratio; n/a where one seed, or seeds that all agree, "
+        "leave none]. Start: the first episodes of the final stage. Area: mean of the smoothed curve over the "
+        "whole run.",
         "",
         "| condition | seeds | start | final | jump start | asymptotic gain | time to threshold (reached) | area | transfer ratio |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -409,8 +412,8 @@ def write_report(results: dict, runs: list[Run], args: argparse.Namespace, out: 
             for split in ("in", "ood"):
                 group = [r.evaluation[split] for r in runs if r.condition == condition and split in r.evaluation]
                 if group:
-                    fs = metrics.bootstrap_ci([g["fractional_success_mean"] for g in group])
-                    sr = metrics.bootstrap_ci([g["success_mean"] for g in group])
+                    fs = metrics.mean_ci([g["fractional_success_mean"] for g in group])
+                    sr = metrics.mean_ci([g["success_mean"] for g in group])
                     lines.append(f"| {condition} | {split} | {_ci(fs)} | {_ci(sr, 2)} | {len(group)} |")
         lines += ["", "![evaluation](evaluation.png)", ""]
     path = out / "report.md"

@@ -2,12 +2,17 @@
 
 A learning curve is (env steps, value) per episode, the value being return or fractional success. Each
 metric is computed per seed on the curve smoothed by a rolling mean over `window` episodes; `analyze`
-summarises them across seeds with a bootstrap interval, the study's report with t intervals (stats.py).
+summarises them across seeds with t intervals (mean_ci, compare_ci; stats.py), as the study's report does.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from scipy import stats as scipy_stats
+
+from trifinger_mj import stats
 
 
 def rolling_mean(values: np.ndarray, window: int) -> np.ndarray:
@@ -63,49 +68,45 @@ def on_grid(steps: np.ndarray, values: np.ndarray, grid: np.ndarray, window: int
     return np.where(index >= 0, smoothed[np.maximum(index, 0)], np.nan)
 
 
-def bootstrap_compare(samples: np.ndarray, baseline: np.ndarray, ratio: bool = False, confidence: float = 0.95,
-                      resamples: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
-    """(value, low, high) for mean(samples) - mean(baseline), or their ratio: both groups are resampled,
-    each on its own, so that the interval carries the seed-to-seed spread of the baseline too."""
-    samples, baseline = (np.asarray(x, dtype=float) for x in (samples, baseline))
-    samples, baseline = samples[~np.isnan(samples)], baseline[~np.isnan(baseline)]
-    if samples.size == 0 or baseline.size == 0:
+def mean_ci(samples: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
+    """(mean, low, high): the mean over seeds and its t interval (stats.one_sample). NaNs are left out; one
+    seed, or seeds that all agree, give no interval (NaN bounds): a handful of equal values is a floor or a
+    cap, not certainty."""
+    x = _finite(samples)
+    if x.size == 0:
         return float("nan"), float("nan"), float("nan")
-
-    if ratio and baseline.mean() == 0:  # a baseline with no area: no ratio to give
-        return float("nan"), float("nan"), float("nan")
-
-    def compare(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return a / b if ratio else a - b
-
-    value = float(compare(samples.mean(), baseline.mean()))
-    if samples.size == 1 and baseline.size == 1:
-        return value, value, value
-    rng = np.random.default_rng(seed)
-    ours = samples[rng.integers(0, samples.size, (resamples, samples.size))].mean(axis=1)
-    theirs = baseline[rng.integers(0, baseline.size, (resamples, baseline.size))].mean(axis=1)
-    if ratio:  # resamples that drew only zero-area baseline seeds have no ratio
-        ours, theirs = ours[theirs != 0], theirs[theirs != 0]
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(compare(ours, theirs), [tail, 100 - tail])
-    return value, float(low), float(high)
+    result = stats.one_sample(x, confidence)
+    return float(x.mean()), result.low, result.high
 
 
-def bootstrap_ci(samples: np.ndarray, confidence: float = 0.95, resamples: int = 10_000,
-                 seed: int = 0) -> tuple[float, float, float]:
-    """(mean, low, high): the mean and its percentile-bootstrap confidence interval. One sample: no width."""
-    samples = np.asarray(samples, dtype=float)
-    samples = samples[~np.isnan(samples)]
-    if samples.size == 0:
-        return float("nan"), float("nan"), float("nan")
-    mean = float(samples.mean())
-    if samples.size == 1:
-        return mean, mean, mean
-    rng = np.random.default_rng(seed)
-    means = samples[rng.integers(0, samples.size, (resamples, samples.size))].mean(axis=1)
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(means, [tail, 100 - tail])
-    return mean, float(low), float(high)
+def compare_ci(samples: np.ndarray, baseline: np.ndarray, ratio: bool = False,
+               confidence: float = 0.95) -> tuple[float, float, float]:
+    """(value, low, high) for mean(samples) - mean(baseline) with Welch's t interval, or with `ratio` for
+    mean(samples) / mean(baseline) with the interval of the log ratio (delta method, Welch-Satterthwaite df)
+    mapped back; both groups' spreads count. A ratio needs both means positive."""
+    a, b = _finite(samples), _finite(baseline)
+    nan = float("nan")
+    if a.size == 0 or b.size == 0:
+        return nan, nan, nan
+    if not ratio:
+        result = stats.welch(a, b, confidence)
+        return result.effect, result.low, result.high
+    if b.mean() <= 0:  # a baseline with no area: no ratio to give
+        return nan, nan, nan
+    value = float(a.mean() / b.mean())
+    if a.size < 2 or b.size < 2 or a.mean() <= 0:
+        return value, nan, nan
+    va, vb = a.var(ddof=1) / a.size / a.mean() ** 2, b.var(ddof=1) / b.size / b.mean() ** 2
+    if va + vb < 1e-24:
+        return value, nan, nan
+    df = (va + vb) ** 2 / (va ** 2 / (a.size - 1) + vb ** 2 / (b.size - 1))
+    half = float(scipy_stats.t.ppf(0.5 + confidence / 2, df)) * math.sqrt(va + vb)
+    return value, value * math.exp(-half), value * math.exp(half)
+
+
+def _finite(values: np.ndarray) -> np.ndarray:
+    x = np.asarray(values, dtype=float)
+    return x[~np.isnan(x)]
 
 
 # The study's endpoints (trifinger_mj.study.report): each fixed before the runs, on spans of env steps so
