@@ -510,6 +510,8 @@ def test_an_anchor_with_a_floor_keeps_its_final_weight(source, tmp_path, monkeyp
     assert all(got[t] == pytest.approx(0.25) for t in range(150, 301))
     with pytest.raises(ValueError, match="transfer.anchor_final"):
         TransferConfig("policy", "s", actor_anchor=1.0, anchor_steps=10, anchor_final=2.0)
+    # transfer.actor_anchor=0 over a preset's anchor: no anchor, its schedule unused
+    TransferConfig("policy", "s", actor_anchor=0.0, anchor_steps=10000, anchor_final=0.1)
 
 
 @pytest.mark.parametrize("preset, expected", [

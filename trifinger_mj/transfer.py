@@ -68,8 +68,10 @@ class TransferConfig:
             ("actor_anchor", lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < float("inf"),
              "a non-negative number (0: no anchor)"),
             ("anchor_steps", non_negative_int, "a non-negative integer number of env steps"),
+            # Without an anchor (actor_anchor=0, e.g. set over a preset's) its schedule is left unused.
             ("anchor_final", lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
-             and 0 <= v <= self.actor_anchor, f"a number from 0 to transfer.actor_anchor={self.actor_anchor}"),
+             and 0 <= v and (not self.actor_anchor or v <= self.actor_anchor),
+             f"a number from 0 to transfer.actor_anchor={self.actor_anchor}"),
         ], lambda name: getattr(self, name))
         if self.actor_anchor and not self.anchor_steps:
             raise ValueError(f"transfer.actor_anchor={self.actor_anchor} needs transfer.anchor_steps > 0: the env "

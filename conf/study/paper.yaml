@@ -40,6 +40,12 @@ tasks:
     overrides: [task.stages.advanced=size_advanced_text]
     total_steps: 3000000
   goal:
+    # Fine-tuning here without the anchor that transfer=whole / policy bring: it keeps a source that is
+    # competent on the target (zero-shot 0.33 on random size, 0.86 on random mass), but the fixed-push source
+    # knows one goal (0.11 here) and the grasp source pushes nothing (0.01), and an anchor holds them there:
+    # 0.09 and 0.03 after 20 k steps where the same runs without it reached 0.21 and 0.17 (docs/transfer.md).
+    # Decided from those zero-shot levels, before this study's runs. Runs without a transfer ignore it.
+    overrides: [transfer.actor_anchor=0]
     total_steps: 3000000
   mass:
     total_steps: 3000000
