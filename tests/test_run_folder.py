@@ -295,3 +295,19 @@ def test_a_rerun_population_fine_tune_keeps_each_members_own_source(tmp_path):
         assert record["transfer"]["source"] == f"{source}/{name}"
     again = run_cli(fine_tune, tmp_path)
     assert again.stdout.count("already finished") == 2
+
+
+def test_the_check_before_a_multirun_sees_each_members_own_source():
+    # What on_multirun_start checks: the jobs as the basic sweeper launches them, ${seed} still unresolved.
+    from hydra import compose, initialize_config_dir
+
+    from test_train_cli import CONF
+    from trifinger_mj.preflight import member_record, sweep_jobs
+
+    overrides = [*TINY, "transfer=whole_paper", "population=2", "seed=0", 'transfer.source="/src/seed=${seed}"']
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        config = compose("config", overrides=overrides, return_hydra_config=True)
+        jobs = sweep_jobs(config)
+        assert len(jobs) == 1
+        sources = [member_record(jobs[0][1], seed)["transfer"]["source"] for seed in (0, 1)]
+    assert sources == ["/src/seed=0", "/src/seed=1"]

@@ -220,7 +220,8 @@ def sweep_jobs(config: DictConfig) -> list[tuple[list[str], DictConfig]]:
         loader = GlobalHydra.instance().config_loader()
         # Unresolved: an override such as transfer.source=".../seed=${seed}" must reach each job as typed,
         # not with the launch's own seed already filled in.
-        params = OmegaConf.to_container(OmegaConf.select(config, "hydra.sweeper.params") or {}, resolve=False)
+        params = OmegaConf.select(config, "hydra.sweeper.params")
+        params = {} if params is None else OmegaConf.to_container(params, resolve=False)
         arguments = [f"{k}={v}" for k, v in params.items()] + OmegaConf.to_container(config.hydra.overrides.task,
                                                                                      resolve=False)
         overrides = OverridesParser.create(config_loader=loader).parse_overrides(arguments)
