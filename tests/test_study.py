@@ -29,7 +29,7 @@ from trifinger_mj.study.cli import main
 from trifinger_mj.study.definition import load_study
 from trifinger_mj.study.export import CURVE_FIELDS, TRANSFER_CHECKPOINT, _portable, binned_curve, export_run
 from trifinger_mj.study.plan import PLAN_CACHE, RunSpec, build_plan, launch_units, sweeps
-from trifinger_mj.study.progress import dry_run_text
+from trifinger_mj.study.progress import dry_run_text, summary_text
 from trifinger_mj.study.run import Runner
 from trifinger_mj.study.schedule import makespan_with_needs
 from trifinger_mj.study.state import export_problem, finished, run_settings_problem, stale_exports, eval_state, last_step, run_done, run_state
@@ -374,6 +374,11 @@ def test_a_seed_added_on_a_fresh_clone_trains_only_that_seed(tiny_study, tmp_pat
     older = dataclasses.replace(run, run_dir=next(r for r in plan.runs if r.key == run.key).run_dir)
     assert "agent.gamma: 0.99 -> 0.9" in run_settings_problem(older) and run_done(older)
     assert run_settings_problem(next(r for r in plan.runs if r.key == run.key)) is None
+    # and the status and --dry-run say so, instead of counting it done (a changed preset keeps its folder name)
+    assert run_state(other, older, set()) == "other settings"
+    older_plan = dataclasses.replace(other, runs=[older if r.key == older.key else r for r in other.runs])
+    assert "1 hold finished runs of other settings" in summary_text(older_plan)
+    assert "holds a run with other settings (agent.gamma: 0.99 -> 0.9" in dry_run_text(older_plan, older_plan.runs)
 
 
 def test_single_jobs_are_evaluated_and_exported_as_they_finish(tmp_path):

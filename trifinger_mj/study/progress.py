@@ -10,7 +10,7 @@ import time
 from trifinger_mj.study.plan import Plan, RunSpec, sweeps
 from trifinger_mj.study.schedule import duration, measure_rates, phase_seconds, training_seconds
 from trifinger_mj.study.state import (eval_state, finished, last_step, read_state, resume_step, run_done,
-                                      run_state)
+                                      run_settings_problem, run_state)
 
 
 def summary_text(plan: Plan, runs: list[RunSpec] | None = None) -> str:
@@ -27,10 +27,13 @@ def summary_text(plan: Plan, runs: list[RunSpec] | None = None) -> str:
         if not group:
             continue
         states = [run_state(plan, r, running) for r in group]
-        left_steps = sum(max(0, r.total_steps - last_step(r)) for r, s in zip(group, states) if s != "done")
+        left_steps = sum(r.total_steps if s == "other settings" else max(0, r.total_steps - last_step(r))
+                         for r, s in zip(group, states) if s != "done")
         seconds = phase_seconds(plan, phase, group, rates, remaining=True)
-        interrupted = states.count("interrupted")
-        note = f" ({interrupted} interrupted: they resume)" if interrupted else ""
+        interrupted, other = states.count("interrupted"), states.count("other settings")
+        notes = ([f"{interrupted} interrupted: they resume"] if interrupted else []) + \
+            ([f"{other} hold finished runs of other settings: move them away (--dry-run names them)"] if other else [])
+        note = f" ({'; '.join(notes)})" if notes else ""
         lines.append(f"{phase:<9} {states.count('done'):>6} {states.count('running'):>8} "
                      f"{len(group) - states.count('done') - states.count('running'):>6}   {left_steps:>15,}   "
                      f"{duration(seconds):>10}{note}")
@@ -70,7 +73,9 @@ def dry_run_text(plan: Plan, runs: list[RunSpec]) -> str:
         lines.append(f"phase {phase}: {len(group)} runs, {sum(r.total_steps for r in group):,} env steps")
         for run in group:
             state = run_state(plan, run, running)
-            if state == "done" and not run_done(run):
+            if state == "other settings":
+                state = run_settings_problem(run)
+            elif state == "done" and not run_done(run):
                 state = f"done: exported to {plan.results_dir / run.export_key}"
             elif state != "done" and run.source is not None and not run_done(run.source):
                 state = f"blocked until {run.source.key} finishes"

@@ -179,8 +179,11 @@ def resume_step(run: RunSpec) -> int | None:
 
 
 def run_state(plan: Plan, run: RunSpec, running: set[str]) -> str:
-    """done (trained, or exported as planned), running (a process holds its lock, or this study's job trains
-    it), interrupted (resumes from its checkpoint), or left (not started)."""
+    """done (trained, or exported as planned), other settings (its folder holds a finished run of other
+    settings: run_settings_problem), running (a process holds its lock, or this study's job trains it),
+    interrupted (resumes from its checkpoint), or left (not started)."""
+    if run_done(run) and run_settings_problem(run):
+        return "other settings"
     if finished(plan, run):
         return "done"
     if run.key in running or holder(run.run_dir) is not None:
