@@ -50,11 +50,14 @@ class SquashedGaussian(nn.Module):
         self.log_prob_offset = act_dim * (_HALF_LOG_2PI + 2.0 * _LOG_2) + float(torch.log(scale).sum())
 
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """A reparameterised action and its log-probability (shape [batch]).
+        """A reparameterised action and its log-probability (shape [batch])."""
+        return self.sample_from(*self(obs))
+
+    def sample_from(self, mean: torch.Tensor, log_std: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """`sample` from the Gaussian's mean and log-std already computed (the anchored actor loss needs them too).
 
         Written by hand: torch.distributions' TransformedDistribution costs about 4x more here.
         """
-        mean, log_std = self(obs)
         noise = torch.randn_like(mean)
         pre_tanh = torch.addcmul(mean, log_std.exp(), noise)
         # log pi = log N(u; mean, std) - sum log(1 - tanh(u)^2), and log(1 - tanh(u)^2) is

@@ -317,13 +317,14 @@ class Population(GraphedUpdates):
         self.critic_optimizer.step()
 
         with torch.set_grad_enabled(not self.actor_frozen):
-            action, log_prob = self.actor.sample(batch.obs)
+            mean, log_std = self.actor(batch.obs)
+            action, log_prob = self.actor.sample_from(mean, log_std)
             q_pi = self._q(self.critic, batch.obs, action, detach_params=True)
             loss_pi = actor_loss(log_prob, q_pi, alpha)
             if self.anchor is not None:
                 with torch.no_grad():
                     anchor_mean, anchor_log_std = self.anchor(batch.obs)
-                kl = anchor_kl(*self.actor(batch.obs), anchor_mean, anchor_log_std)
+                kl = anchor_kl(mean, log_std, anchor_mean, anchor_log_std)
                 loss_pi = anchored_actor_loss(loss_pi, q_pi, kl, self.anchor_weight)
             loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
         if not self.actor_frozen:
