@@ -9,7 +9,7 @@ import pytest
 from trifinger_mj.bench import finetune
 
 
-def _run(folder, zero_shot, episodes, evaluations):
+def _run(folder, zero_shot, episodes, evaluations, eval_every=2500):
     folder.mkdir(parents=True)
     (folder / "summary.json").write_text(json.dumps({
         "transfer": {"zero_shot": {"fractional_success_mean": zero_shot}},
@@ -22,7 +22,7 @@ def _run(folder, zero_shot, episodes, evaluations):
         writer = csv.writer(f)
         writer.writerow(["env_step", "fractional_success_mean"])
         writer.writerow([0, zero_shot])  # the zero-shot row comes first
-        writer.writerows((2500 * (k + 1), v) for k, v in enumerate(evaluations))
+        writer.writerows((eval_every * (k + 1), v) for k, v in enumerate(evaluations))
 
 
 def test_bins_and_the_keep_criterion(tmp_path):
@@ -40,8 +40,8 @@ def test_bins_and_the_keep_criterion(tmp_path):
 
 
 def test_the_command_trains_a_population_from_the_source_with_the_studys_schedule(tmp_path):
-    cmd = finetune.command(tmp_path / "src", tmp_path / "out", "mass", "replay_lr", 3, 15000)
-    assert "task=mass" in cmd and "transfer.replay=true" in cmd and "population=3" in cmd
+    cmd = finetune.command(tmp_path / "src", tmp_path / "out", "mass", "replay_lr", 3, 15000, 5000)
+    assert "eval.every=5000" in cmd and "task=mass" in cmd and "transfer.replay=true" in cmd and "population=3" in cmd
     assert "agent.lr=0.00055" in cmd and "agent.lr_final=0.0005005" in cmd  # lr x (1 - 0.9 x 15 k / 150 k)
     assert not any(c.startswith("lr=") for c in cmd)
 
@@ -57,3 +57,18 @@ def test_two_definitions_of_a_variant_are_not_mixed(tmp_path):
         _run(finetune.run_folder(tmp_path, "fixed", "paper") / condition / "seed=0", 0.9, [(2500, 0.9)], [0.9])
     with pytest.raises(SystemExit, match="holds 2 condition folders"):
         finetune.measure(tmp_path, "fixed", "paper", 2500)
+
+
+def test_evaluations_sparser_than_the_bins_land_on_their_own_steps(tmp_path):
+    base = finetune.run_folder(tmp_path, "mass", "paper") / "cond"
+    _run(base / "seed=0", 0.5, [(2500, 0.4), (5000, 0.5), (7500, 0.6), (10000, 0.7)], [0.45, 0.65], eval_every=5000)
+    result = finetune.measure(tmp_path, "mass", "paper", 10000)
+    assert result["eval_steps"] == [5000, 10000] and result["lowest_eval"] == pytest.approx(0.45)
+    finetune.write_results([result], tmp_path / "results")
+    with (tmp_path / "results" / "curves.csv").open() as f:
+        rows = [(int(r["env_step"]), r["evaluation"]) for r in csv.DictReader(f)]
+    assert rows == [(2500, ""), (5000, "0.4500"), (7500, ""), (10000, "0.6500")]
+    finetune.figure([result], tmp_path / "figure.png")
+    assert (tmp_path / "figure.png").stat().st_size > 0
+    with pytest.raises(SystemExit):
+        finetune.main(["--source", str(tmp_path), "--steps", "10000", "--eval-every", "3000"])

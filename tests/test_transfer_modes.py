@@ -514,6 +514,19 @@ def test_an_anchor_with_a_floor_keeps_its_final_weight(source, tmp_path, monkeyp
     TransferConfig("policy", "s", actor_anchor=0.0, anchor_steps=10000, anchor_final=0.1)
 
 
+def test_an_anchor_floor_fades_to_zero_over_anchor_fade_steps(source, tmp_path, monkeypatch):
+    weights = _record_anchor(monkeypatch, SAC)
+    transfer = TransferConfig("policy", str(source), actor_anchor=1.0, anchor_steps=100, anchor_final=0.25,
+                              anchor_fade_steps=80, zero_shot_episodes=0)
+    train(tiny_config(task=tiny_task("goal"), transfer=transfer), tmp_path / "run")
+    got = dict(zip(range(50, 301), weights))  # released at learning_starts (50): floor at 150, 0 at 230
+    assert got[100] == pytest.approx(0.625) and got[150] == pytest.approx(0.25)
+    assert got[190] == pytest.approx(0.125) and got[220] == pytest.approx(0.25 * 10 / 80)
+    assert all(got[t] is None for t in range(230, 301))  # let go: the anchor is dropped
+    with pytest.raises(ValueError, match="transfer.anchor_fade_steps"):
+        TransferConfig("policy", "s", actor_anchor=1.0, anchor_steps=10, anchor_final=0.1, anchor_fade_steps=-5)
+
+
 @pytest.mark.parametrize("preset, expected", [
     ("whole", dict(mode="whole", replay=True, critic_warmup=5000, critic_pretrain=0, actor_anchor=1.0,
                    anchor_steps=10000, anchor_final=0.1)),

@@ -298,12 +298,17 @@ class Run:
 
     def anchor_weight(self) -> float:
         """transfer.actor_anchor while the actor is frozen, then falling linearly to anchor_final over
-        anchor_steps, and anchor_final from then on."""
+        anchor_steps, and anchor_final from then on, or, with anchor_fade_steps, falling on to 0 over those."""
         anchor = self.config.transfer
         if not anchor.actor_anchor:
             return 0.0
-        released = min(1.0, max(0.0, (self.progress.env_steps - self.progress.critic_warmup_until) / anchor.anchor_steps))
-        return anchor.actor_anchor + (anchor.anchor_final - anchor.actor_anchor) * released
+        since_release = max(0, self.progress.env_steps - self.progress.critic_warmup_until)
+        if since_release <= anchor.anchor_steps:
+            return anchor.actor_anchor + (anchor.anchor_final - anchor.actor_anchor) * since_release / anchor.anchor_steps
+        if not anchor.anchor_fade_steps:
+            return anchor.anchor_final
+        faded = min(1.0, (since_release - anchor.anchor_steps) / anchor.anchor_fade_steps)
+        return anchor.anchor_final * (1.0 - faded)
 
     def take_critic_pretrain(self) -> int:
         """The critic-only updates owed before the first regular one (transfer.critic_pretrain), once."""

@@ -2,7 +2,7 @@
 on the paper's three, with several seeds, and is measured against the source's zero-shot level there.
 
     python -m trifinger_mj.bench finetune --source RUN_DIR [--tasks fixed,size,goal,mass]
-        [--variants paper,optimizer,replay,...] [--seeds 3] [--steps 20000] [--jobs 2]
+        [--variants paper,optimizer,replay,...] [--seeds 3] [--steps 20000] [--eval-every 2500] [--jobs 2]
         [--out runs/finetune] [--results results/finetune] [--figure docs/images/finetune_sanity.png]
         [--report-only]
 
@@ -11,7 +11,7 @@ at a time; rerunning resumes or skips what is done. Each run first evaluates the
 of the target task before any update (its zero-shot level, transfer.zero_shot_episodes). The measure is the
 issue's: the training episodes' final fractional success in 2.5 k-step bins, averaged over seeds, and the
 lowest bin after the first one (which holds the first 2 k steps) against 0.8 x the zero-shot level; and the
-deterministic evaluations every 2.5 k steps (30 episodes), the lowest of them against the same level. The table, the curves (curves.csv) and a
+deterministic evaluations every --eval-every steps (30 episodes), the lowest of them against the same level. The table, the curves (curves.csv) and a
 figure come out; docs/transfer.md has the results and this command.
 """
 
@@ -37,8 +37,7 @@ KEEP_RATIO = 0.8  # the lowest bin after the first must stay above this fraction
 # of 150 k (1e-3 falling toward 1e-4): lr_final = 1e-3 - 0.9e-3 x 20 / 150 at --steps 20000 (see main).
 # Deterministic evaluations every bin, on 30 episodes: competence without the exploration noise that the
 # training episodes carry.
-SHARED = ["task.env.max_target_step=0.03", f"eval.every={2500}", "eval.episodes=30", "torch_threads=1",
-          "save_replay=false", "quiet=true"]
+SHARED = ["task.env.max_target_step=0.03", "eval.episodes=30", "torch_threads=1", "save_replay=false", "quiet=true"]
 SOURCE_LR = 0.001  # the learning rate a variant starts from unless it names its own
 TASKS = {
     "fixed": ["+experiment=small/pretrain_fixed"],  # the source's own task
@@ -71,6 +70,11 @@ VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets 
                                  ["transfer=whole_paper", "transfer.replay=true", "transfer.critic_warmup=5000",
                                   "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000",
                                   "transfer.anchor_final=0.03"]),
+    "replay_warmup_anchor_fade": ("whole-model as replay_warmup_anchor, the anchor's 0.1 then fading to 0 over the "
+                                  "next 90 k env steps (let go at about 105 k)",
+                                  ["transfer=whole_paper", "transfer.replay=true", "transfer.critic_warmup=5000",
+                                   "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000",
+                                   "transfer.anchor_final=0.1", "transfer.anchor_fade_steps=90000"]),
     "replay_pretrain": ("whole-model, 10 k critic-only updates at once, the source's buffer 50/50",
                         ["transfer=whole_paper", "transfer.critic_pretrain=10000", "transfer.replay=true"]),
     "policy_paper": ("policy-only, the paper's: fresh critic and temperature", ["transfer=policy_paper"]),
@@ -110,12 +114,12 @@ def run_folder(out: Path, task: str, variant: str) -> Path:
     return out / task / variant
 
 
-def command(source: Path, out: Path, task: str, variant: str, seeds: int, steps: int) -> list[str]:
+def command(source: Path, out: Path, task: str, variant: str, seeds: int, steps: int, eval_every: int) -> list[str]:
     overrides = [o for o in VARIANTS[variant][1] if not o.startswith("lr=")]
     lr = next((float(o[3:]) for o in VARIANTS[variant][1] if o.startswith("lr=")), SOURCE_LR)
     # The study's schedule, falling linearly to lr / 10 over 150 k steps: its first `steps` of them.
     lr_final = lr * (1 - 0.9 * steps / 150_000)
-    return [sys.executable, "-m", "trifinger_mj.train", *SHARED, *TASKS[task], *overrides,
+    return [sys.executable, "-m", "trifinger_mj.train", *SHARED, f"eval.every={eval_every}", *TASKS[task], *overrides,
             f"agent.lr={lr:.6g}", f"agent.lr_final={lr_final:.6g}", f"total_steps={steps}", f"population={seeds}", "seed=0",
             f'transfer.source="{source}"', f"out_dir={run_folder(out, task, variant)}"]
 
@@ -142,7 +146,7 @@ def binned(episodes_csv: Path, steps: int) -> list[float]:
 
 def measure(out: Path, task: str, variant: str, steps: int) -> dict | None:
     """One (task, variant)'s numbers from its finished seeds, or None when none has finished."""
-    curves, evals, zero_shot, final = [], [], [], []
+    curves, evals, eval_steps, zero_shot, final = [], [], [], [], []
     for folder in seed_folders(out, task, variant):
         summary_path = folder / "summary.json"
         if not summary_path.exists():
@@ -150,7 +154,9 @@ def measure(out: Path, task: str, variant: str, steps: int) -> dict | None:
         summary = json.loads(summary_path.read_text())
         curves.append(binned(folder / "episodes.csv", steps))
         with (folder / "evaluations.csv").open() as f:  # the first row is the zero-shot one, at env step 0
-            evals.append([float(r["fractional_success_mean"]) for r in csv.DictReader(f)][1:])
+            rows = list(csv.DictReader(f))[1:]
+        evals.append([float(r["fractional_success_mean"]) for r in rows])
+        eval_steps = [int(r["env_step"]) for r in rows]
         zero_shot.append(summary["transfer"]["zero_shot"]["fractional_success_mean"])
         final.append(summary["final_eval"]["fractional_success_mean"])
     if not curves:
@@ -167,7 +173,7 @@ def measure(out: Path, task: str, variant: str, steps: int) -> dict | None:
             "lowest_eval": lowest_eval, "lowest_eval_ratio": lowest_eval / level if level > 0 else float("nan"),
             "keeps_eval": bool(lowest_eval >= KEEP_RATIO * level),
             "final_eval": float(np.mean(final)), "curve": mean_curve.tolist(), "curves": curves,
-            "eval_curve": mean_evals.tolist(), "evals": evals}
+            "eval_curve": mean_evals.tolist(), "evals": evals, "eval_steps": eval_steps}
 
 
 def write_results(results: list[dict], folder: Path) -> None:
@@ -182,10 +188,13 @@ def write_results(results: list[dict], folder: Path) -> None:
     with (folder / "curves.csv").open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["task", "variant", "seed", "env_step", "training_episodes", "evaluation"])
-        for r in results:
+        for r in results:  # a bin's evaluation where one ended with it, else blank
             for seed, (curve, evals) in enumerate(zip(r["curves"], r["evals"])):
-                for b, (value, evaluation) in enumerate(zip(curve, evals)):
-                    writer.writerow([r["task"], r["variant"], seed, (b + 1) * BIN_STEPS, f"{value:.4f}", f"{evaluation:.4f}"])
+                by_step = dict(zip(r["eval_steps"], evals))
+                for b, value in enumerate(curve):
+                    step = (b + 1) * BIN_STEPS
+                    evaluation = f"{by_step[step]:.4f}" if step in by_step else ""
+                    writer.writerow([r["task"], r["variant"], seed, step, f"{value:.4f}", evaluation])
 
 
 def table(results: list[dict]) -> str:
@@ -215,11 +224,13 @@ def figure(results: list[dict], path: Path) -> None:
     colours = {name: f"C{i % 10}" for i, name in enumerate(dict.fromkeys([*FIGURE_VARIANTS, *VARIANTS]))}
     for column, task in enumerate(tasks):
         for r in (r for r in results if r["task"] == task):
-            x = (np.arange(len(r["curve"]) + 1)) * BIN_STEPS / 1000
-            for row, curve in ((0, r["curve"]), (1, r["eval_curve"])):
+            bins_x = (np.arange(len(r["curve"])) + 1) * BIN_STEPS / 1000
+            evals_x = np.array(r["eval_steps"]) / 1000
+            for row, x, curve in ((0, bins_x, r["curve"]), (1, evals_x, r["eval_curve"])):
                 ax = axes[row][column]
                 # Step 0 is the zero-shot level: the loaded agent before any update.
-                ax.plot(x, [r["zero_shot"], *curve], marker="o", ms=3, color=colours[r["variant"]], label=r["variant"])
+                ax.plot([0, *x], [r["zero_shot"], *curve], marker="o", ms=3, color=colours[r["variant"]],
+                        label=r["variant"])
         zero_shot = next(r["zero_shot"] for r in results if r["task"] == task)
         for row in (0, 1):
             axes[row][column].axhline(KEEP_RATIO * zero_shot, color="k", ls=":", lw=0.8)
@@ -263,6 +274,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--eval-every", type=int, default=BIN_STEPS, help="env steps between evaluations")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("runs/finetune"))
     parser.add_argument("--results", type=Path, default=Path("results/finetune"))
@@ -274,8 +286,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--source {str(args.source)!r} does not exist")
     if args.steps % BIN_STEPS or args.steps < 2 * BIN_STEPS:
         parser.error(f"--steps={args.steps} must be a multiple of {BIN_STEPS} and at least {2 * BIN_STEPS}")
+    if args.eval_every <= 0 or args.steps % args.eval_every:
+        parser.error(f"--eval-every={args.eval_every} must be a positive divisor of --steps={args.steps}")
     if not args.report_only:
-        jobs = [(t, v, command(args.source.resolve(), args.out, t, v, args.seeds, args.steps))
+        jobs = [(t, v, command(args.source.resolve(), args.out, t, v, args.seeds, args.steps, args.eval_every))
                 for t in tasks for v in variants]
         run_all(jobs, args.jobs, args.out / "logs")
     results = [r for t in tasks for v in variants if (r := measure(args.out, t, v, args.steps)) is not None]
