@@ -64,6 +64,8 @@ def test_evaluations_sparser_than_the_bins_land_on_their_own_steps(tmp_path):
     _run(base / "seed=0", 0.5, [(2500, 0.4), (5000, 0.5), (7500, 0.6), (10000, 0.7)], [0.45, 0.65], eval_every=5000)
     result = finetune.measure(tmp_path, "mass", "paper", 10000)
     assert result["eval_steps"] == [5000, 10000] and result["lowest_eval"] == pytest.approx(0.45)
+    assert result["late_evals"] == [pytest.approx(0.65)]  # only 10 k lies in the last 40 % of 10 k steps
+    assert "0.65 (0.65)" in finetune.table([result])
     finetune.write_results([result], tmp_path / "results")
     with (tmp_path / "results" / "curves.csv").open() as f:
         rows = [(int(r["env_step"]), r["evaluation"]) for r in csv.DictReader(f)]

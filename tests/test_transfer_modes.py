@@ -409,6 +409,38 @@ def test_an_anchor_at_weight_0_changes_nothing_and_a_heavy_one_pulls_the_actor_t
         assert kl(held.actor) < 0.25 * kl(_fresh_agent().actor) and kl(held.actor) < 0.25 * kl(free.actor)
 
 
+def test_an_anchor_that_holds_the_temperature_leaves_it_until_it_lets_go():
+    batches = [_batch(_fresh_agent(), seed=s) for s in range(30)]
+    for holds in (False, True):
+        agent = _fresh_agent()
+        agent.set_anchor(_fresh_agent(seed=42).actor, holds_temperature=holds)
+        agent.set_anchor_weight(1.0)
+        start_alpha, start_actor = agent.log_alpha.item(), next(agent.actor.parameters()).detach().clone()
+        for b in batches:
+            agent.update(b)
+        assert not torch.equal(next(agent.actor.parameters()), start_actor)  # the actor learns either way
+        assert (agent.log_alpha.item() == start_alpha) is holds
+        agent.set_anchor(None)  # let go: the temperature learns again
+        for b in batches[:5]:
+            agent.update(b)
+        assert agent.log_alpha.item() != start_alpha
+    agents = [_fresh_agent(1), _fresh_agent(2)]
+    for agent in agents:
+        agent.set_anchor(_fresh_agent(seed=42).actor, holds_temperature=True)
+    population = Population(agents)
+    population.set_anchor_weights([1.0, 1.0])
+    stacked = type(batches[0])(*(torch.stack([b, b]) for b in batches[0]))
+    start = population.log_alpha.detach().clone()
+    for _ in range(3):
+        population.update(stacked)
+    torch.testing.assert_close(population.log_alpha.detach(), start, rtol=0, atol=0)
+    agents[1].set_anchor(agents[1].anchor, holds_temperature=False)
+    with pytest.raises(ValueError, match="anchor_holds_temperature"):
+        Population(agents)
+    with pytest.raises(ValueError, match="transfer.anchor_holds_temperature"):
+        TransferConfig("policy", "s", actor_anchor=1.0, anchor_steps=10, anchor_holds_temperature="yes")
+
+
 def test_a_population_anchors_each_member_to_its_own_actor():
     agents = [_fresh_agent(1), _fresh_agent(2)]
     for agent, weight in zip(agents, (0.5, 2.0)):
@@ -525,6 +557,23 @@ def test_an_anchor_floor_fades_to_zero_over_anchor_fade_steps(source, tmp_path, 
     assert all(got[t] is None for t in range(230, 301))  # let go: the anchor is dropped
     with pytest.raises(ValueError, match="transfer.anchor_fade_steps"):
         TransferConfig("policy", "s", actor_anchor=1.0, anchor_steps=10, anchor_final=0.1, anchor_fade_steps=-5)
+
+
+def test_a_run_whose_anchor_holds_the_temperature_learns_it_once_the_anchor_lets_go(source, tmp_path, monkeypatch):
+    alphas, original = [], SAC.update
+
+    def update(self, batch):
+        alphas.append((self.anchor is not None, self.log_alpha.item()))
+        original(self, batch)
+
+    monkeypatch.setattr(SAC, "update", update)
+    transfer = TransferConfig("policy", str(source), actor_anchor=1.0, anchor_steps=100, anchor_final=0.25,
+                              anchor_fade_steps=80, anchor_holds_temperature=True, zero_shot_episodes=0)
+    train(tiny_config(task=tiny_task("goal"), transfer=transfer), tmp_path / "run")
+    held = {alpha for anchored, alpha in alphas if anchored}
+    free = [alpha for anchored, alpha in alphas if not anchored]
+    assert len(held) == 1 and len(free) > 10  # anchored from step 50 to 230 of 300 (the test above)
+    assert len(set(free[1:])) > 1 and free[0] == held.pop()  # the first free update starts where it was held
 
 
 @pytest.mark.parametrize("preset, expected", [

@@ -154,8 +154,8 @@ class Run:
             if self.transfer_info["mode"] != "none":
                 self.progress.critic_warmup_until = cfg.learning_starts + config.transfer.critic_warmup
                 self.progress.critic_pretrain_left = config.transfer.critic_pretrain
-            if config.transfer.actor_anchor:
-                self.agent.set_anchor(self.agent.actor)  # the actor just loaded
+            if config.transfer.actor_anchor:  # the actor just loaded
+                self.agent.set_anchor(self.agent.actor, config.transfer.anchor_holds_temperature)
             if config.transfer.zero_shot_episodes:  # the agent before any update: loaded, or a fresh one's
                 self.transfer_info["zero_shot"] = self._evaluate_agent(config.transfer.zero_shot_episodes,
                                                                        config.eval.seed)
@@ -229,7 +229,8 @@ class Run:
         self.curriculum.load_state_dict(extra["curriculum"])
         self.transfer_info = extra["transfer"]
         if self.anchor_weight() > 0:  # not in the checkpoint: the anchor is the source's actor, read again
-            self.agent.set_anchor(source_actor(self.agent, self.transfer_info["checkpoint"]))
+            self.agent.set_anchor(source_actor(self.agent, self.transfer_info["checkpoint"]),
+                                  config.transfer.anchor_holds_temperature)
         self.env.action_space.np_random.bit_generator.state = extra["rng"]["warmup"]
         self.env.set_distribution(config.task.stages[self.curriculum.stage_name])
         self.env.np_random.bit_generator.state = extra["rng"]["env"]
@@ -609,11 +610,13 @@ def _check_lockstep(configs: Sequence[TrainConfig]) -> None:
                                            ("transfer.critic_pretrain", c.transfer.critic_pretrain,
                                             first.transfer.critic_pretrain),
                                            ("transfer.actor_anchor", bool(c.transfer.actor_anchor),
-                                            bool(first.transfer.actor_anchor))) if a != b]
+                                            bool(first.transfer.actor_anchor)),
+                                           ("transfer.anchor_holds_temperature", c.transfer.anchor_holds_temperature,
+                                            first.transfer.anchor_holds_temperature)) if a != b]
         if differs:
             raise ValueError(f"population member {k} (seed={c.seed}) differs from member 0 in {differs}; members "
                              "step in lockstep and must share the task, batch size, update rate, threads, critic warm-up and "
-                             "whether the actor is anchored (transfer.actor_anchor)")
+                             "whether the actor is anchored (transfer.actor_anchor, anchor_holds_temperature)")
 
 
 def _empty_batch(members: int, agent: SAC, batch_size: int) -> Batch:

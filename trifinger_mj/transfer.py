@@ -50,6 +50,7 @@ class TransferConfig:
     anchor_steps: int = 0  # env steps over which that weight falls linearly to anchor_final, from the actor's release
     anchor_final: float = 0.0  # the weight from then on (0: the anchor lets go)
     anchor_fade_steps: int = 0  # env steps after anchor_steps over which anchor_final falls linearly to 0 (0: held)
+    anchor_holds_temperature: bool = False  # the temperature takes no step while the anchor holds the actor
 
     def __post_init__(self) -> None:
         # Types only: whether the source exists and holds a checkpoint is checked before a run trains
@@ -74,6 +75,7 @@ class TransferConfig:
              and 0 <= v and (not self.actor_anchor or v <= self.actor_anchor),
              f"a number from 0 to transfer.actor_anchor={self.actor_anchor}"),
             ("anchor_fade_steps", non_negative_int, "a non-negative integer number of env steps (0: held at anchor_final)"),
+            ("anchor_holds_temperature", is_bool, "true or false"),
         ], lambda name: getattr(self, name))
         if self.actor_anchor and not self.anchor_steps:
             raise ValueError(f"transfer.actor_anchor={self.actor_anchor} needs transfer.anchor_steps > 0: the env "

@@ -217,9 +217,14 @@ class Population(GraphedUpdates):
         self.num_updates = [0] * members
         self.actor_frozen = False  # critic-only updates for every member (SAC.set_actor_frozen)
         self.anchor: StackedActor | None = None
+        self.anchor_holds_temperature = False
         self.anchor_weight = torch.zeros(members, device=self.device)
         if any(a.anchor is not None for a in agents):
-            self.set_anchors([a.anchor for a in agents])
+            holds = {a.anchor_holds_temperature for a in agents}
+            if len(holds) > 1:
+                raise ValueError("a Population's members hold their temperature while anchored all or none "
+                                 "(transfer.anchor_holds_temperature must be shared)")
+            self.set_anchors([a.anchor for a in agents], holds_temperature=holds.pop())
         self._metric_sums = torch.zeros(members, len(METRIC_NAMES), device=self.device)
         self._metric_count = 0
         for k, agent in enumerate(agents):
@@ -273,9 +278,10 @@ class Population(GraphedUpdates):
         self.actor_frozen = frozen
 
     @torch.no_grad()
-    def set_anchors(self, actors: Sequence[Actor | None]) -> None:
+    def set_anchors(self, actors: Sequence[Actor | None], holds_temperature: bool = False) -> None:
         """SAC.set_anchor for every member at once: all anchored (one actor each) or none (all None)."""
         self.discard_graph()
+        self.anchor_holds_temperature = holds_temperature
         if all(a is None for a in actors):
             self.anchor = None
             return
@@ -328,10 +334,11 @@ class Population(GraphedUpdates):
                 loss_pi = anchored_actor_loss(loss_pi, q_pi, kl, self.anchor_weight)
             loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
         if not self.actor_frozen:
+            learn_alpha = cfg.learn_alpha and not (self.anchor is not None and self.anchor_holds_temperature)
             clear_grads(self._actor_params + [self.log_alpha])
-            (loss_pi + loss_alpha if cfg.learn_alpha else loss_pi).sum().backward()
+            (loss_pi + loss_alpha if learn_alpha else loss_pi).sum().backward()
             self.actor_optimizer.step()
-            if cfg.learn_alpha:
+            if learn_alpha:
                 self.alpha_optimizer.step()
 
         polyak_update(self._target_params, self._critic_params, cfg.tau)

@@ -251,6 +251,7 @@ class SAC(GraphedUpdates):
         self.num_updates = 0
         self.actor_frozen = False  # critic-only updates (set_actor_frozen)
         self.anchor: Actor | None = None  # a frozen policy the actor is held near (set_anchor)
+        self.anchor_holds_temperature = False  # while anchored, the temperature takes no step (set_anchor)
         self.anchor_weight = torch.zeros((), device=self.device)  # a tensor: a captured graph reads its value
         self._metric_sums = torch.zeros(len(METRIC_NAMES), device=self.device)
         self._critic_metric_rows = torch.tensor([METRIC_NAMES.index(n) for n in CRITIC_METRICS], device=self.device)
@@ -302,11 +303,14 @@ class SAC(GraphedUpdates):
             self.discard_graph()
         self.actor_frozen = frozen
 
-    def set_anchor(self, actor: Actor | None) -> None:
+    def set_anchor(self, actor: Actor | None, holds_temperature: bool = False) -> None:
         """Hold the actor near a frozen copy of ``actor`` (a policy-only transfer's source): the actor loss
-        gains anchor_weight x mean|Q| x KL(anchor || actor) (anchored_actor_loss); None removes it."""
+        gains anchor_weight x mean|Q| x KL(anchor || actor) (anchored_actor_loss); None removes it. With
+        ``holds_temperature`` the temperature stays where it is while the anchor is set: the KL then sets the
+        policy's entropy, and a learned temperature would fall without bound below a target it cannot reach."""
         self.discard_graph()
         self.anchor = None if actor is None else copy.deepcopy(actor).requires_grad_(False).to(self.device)
+        self.anchor_holds_temperature = holds_temperature
 
     def set_anchor_weight(self, weight: float) -> None:
         """The anchor's weight from the next update on (the train loop follows transfer.anchor_steps/_final)."""
@@ -368,10 +372,11 @@ class SAC(GraphedUpdates):
                     loss_pi = anchored_actor_loss(loss_pi, q_pi, kl, self.anchor_weight)
                 loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
             if not self.actor_frozen:
+                learn_alpha = cfg.learn_alpha and not (self.anchor is not None and self.anchor_holds_temperature)
                 clear_grads(self._actor_params + [self.log_alpha])
-                (loss_pi + loss_alpha if cfg.learn_alpha else loss_pi).backward()
+                (loss_pi + loss_alpha if learn_alpha else loss_pi).backward()
                 adam_step(self.actor_optimizer)
-                if cfg.learn_alpha:
+                if learn_alpha:
                     adam_step(self.alpha_optimizer)
 
         polyak_update(self._polyak_target, self._polyak_online, cfg.tau)

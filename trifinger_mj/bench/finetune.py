@@ -32,6 +32,7 @@ from trifinger_mj.bench import choices
 
 BIN_STEPS = 2500
 KEEP_RATIO = 0.8  # the lowest bin after the first must stay above this fraction of the zero-shot level
+LATE_FRACTION = 0.4  # the late evaluations: those in the last 40 % of the run, as the study's late window
 
 # The small study's shared settings (conf/study/small.yaml), with the learning rate of its first 20 k steps
 # of 150 k (1e-3 falling toward 1e-4): lr_final = 1e-3 - 0.9e-3 x 20 / 150 at --steps 20000 (see main).
@@ -75,6 +76,12 @@ VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets 
                                   ["transfer=whole_paper", "transfer.replay=true", "transfer.critic_warmup=5000",
                                    "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000",
                                    "transfer.anchor_final=0.1", "transfer.anchor_fade_steps=90000"]),
+    "replay_warmup_anchor_fade_hold": ("whole-model as replay_warmup_anchor_fade, the temperature held while the "
+                                       "anchor holds (it fell to 1e-16 under it) and learned again once it lets go",
+                                       ["transfer=whole_paper", "transfer.replay=true", "transfer.critic_warmup=5000",
+                                        "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000",
+                                        "transfer.anchor_final=0.1", "transfer.anchor_fade_steps=90000",
+                                        "transfer.anchor_holds_temperature=true"]),
     "replay_pretrain": ("whole-model, 10 k critic-only updates at once, the source's buffer 50/50",
                         ["transfer=whole_paper", "transfer.critic_pretrain=10000", "transfer.replay=true"]),
     "policy_paper": ("policy-only, the paper's: fresh critic and temperature", ["transfer=policy_paper"]),
@@ -166,20 +173,23 @@ def measure(out: Path, task: str, variant: str, steps: int) -> dict | None:
     level = float(np.mean(zero_shot))
     lowest = float(np.nanmin(mean_curve[1:]))
     lowest_eval = float(np.min(mean_evals))  # every evaluation is after the first 2 k steps
+    # Where the agent ends up, less noisy than the last evaluation: each seed's evaluations over the last 40 %.
+    late = [float(np.mean([v for step, v in zip(eval_steps, e) if step > (1 - LATE_FRACTION) * steps])) for e in evals]
     return {"task": task, "variant": variant, "seeds": len(curves), "zero_shot": level,
             "first_bin": float(mean_curve[0]), "lowest_bin": lowest,
             "lowest_ratio": lowest / level if level > 0 else float("nan"),
             "keeps": bool(lowest >= KEEP_RATIO * level), "final_curve": float(mean_curve[-1]),
             "lowest_eval": lowest_eval, "lowest_eval_ratio": lowest_eval / level if level > 0 else float("nan"),
             "keeps_eval": bool(lowest_eval >= KEEP_RATIO * level),
-            "final_eval": float(np.mean(final)), "curve": mean_curve.tolist(), "curves": curves,
+            "final_eval": float(np.mean(final)), "finals": final, "late_eval": float(np.mean(late)), "late_evals": late,
+            "curve": mean_curve.tolist(), "curves": curves,
             "eval_curve": mean_evals.tolist(), "evals": evals, "eval_steps": eval_steps}
 
 
 def write_results(results: list[dict], folder: Path) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     columns = ["task", "variant", "seeds", "zero_shot", "first_bin", "lowest_bin", "lowest_ratio", "keeps",
-               "final_curve", "lowest_eval", "lowest_eval_ratio", "keeps_eval", "final_eval"]
+               "final_curve", "lowest_eval", "lowest_eval_ratio", "keeps_eval", "late_eval", "final_eval"]
     with (folder / "summary.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, columns)
         writer.writeheader()
@@ -199,12 +209,13 @@ def write_results(results: list[dict], folder: Path) -> None:
 
 def table(results: list[dict]) -> str:
     lines = ["| task | variant | seeds | zero-shot | training: first bin, lowest after it (x zero-shot), last "
-             "| evaluation: lowest (x zero-shot), last | keeps (training / evaluation) |",
+             "| evaluation: lowest (x zero-shot), last 40 % (seeds), last | keeps (training / evaluation) |",
              "|---|---|---|---|---|---|---|"]
     for r in results:
         lines.append(f"| {r['task']} | {r['variant']} | {r['seeds']} | {r['zero_shot']:.2f} | {r['first_bin']:.2f}, "
                      f"{r['lowest_bin']:.2f} ({r['lowest_ratio']:.2f}), {r['final_curve']:.2f} | {r['lowest_eval']:.2f} "
-                     f"({r['lowest_eval_ratio']:.2f}), {r['final_eval']:.2f} | {'yes' if r['keeps'] else 'no'} / "
+                     f"({r['lowest_eval_ratio']:.2f}), {r['late_eval']:.2f} ({' / '.join(f'{v:.2f}' for v in r['late_evals'])}), "
+                     f"{r['final_eval']:.2f} | {'yes' if r['keeps'] else 'no'} / "
                      f"{'yes' if r['keeps_eval'] else 'no'} |")
     return "\n".join(lines)
 
