@@ -72,5 +72,10 @@ def test_evaluations_sparser_than_the_bins_land_on_their_own_steps(tmp_path):
     assert rows == [(2500, ""), (5000, "0.4500"), (7500, ""), (10000, "0.6500")]
     finetune.figure([result], tmp_path / "figure.png")
     assert (tmp_path / "figure.png").stat().st_size > 0
+
+
+def test_an_eval_interval_that_does_not_divide_the_steps_is_refused(tmp_path, capsys):
     with pytest.raises(SystemExit):
-        finetune.main(["--source", str(tmp_path), "--steps", "10000", "--eval-every", "3000"])
+        finetune.main(["--source", str(tmp_path), "--steps", "10000", "--eval-every", "3000", "--report-only",
+                       "--out", str(tmp_path / "out")])
+    assert "--eval-every=3000 must be a positive divisor of --steps=10000" in capsys.readouterr().err

@@ -434,6 +434,9 @@ def test_an_anchor_that_holds_the_temperature_leaves_it_until_it_lets_go():
     for _ in range(3):
         population.update(stacked)
     torch.testing.assert_close(population.log_alpha.detach(), start, rtol=0, atol=0)
+    population.set_anchors([None, None])  # let go: both temperatures learn
+    population.update(stacked)
+    assert (population.log_alpha.detach() != start).all()
     agents[1].set_anchor(agents[1].anchor, holds_temperature=False)
     with pytest.raises(ValueError, match="anchor_holds_temperature"):
         Population(agents)
@@ -497,11 +500,13 @@ def test_the_anchor_holds_through_the_warm_up_then_lets_go_over_anchor_steps(sou
 
 def test_a_resumed_anchored_run_holds_to_the_source_actor(source, tmp_path, monkeypatch):
     from test_training import crash_at
-    transfer = TransferConfig("policy", str(source), actor_anchor=1.0, anchor_steps=1000, zero_shot_episodes=0)
+    transfer = TransferConfig("policy", str(source), actor_anchor=1.0, anchor_steps=1000, zero_shot_episodes=0,
+                              anchor_holds_temperature=True)
     config = tiny_config(task=tiny_task("goal"), transfer=transfer)
     crash_at(monkeypatch, 150, config, tmp_path)  # its checkpoint at 100 holds a moved actor
     run = Run(config, tmp_path)
     run.start()
+    assert run.agent.anchor_holds_temperature  # the resumed anchor holds the temperature as the first did
     reference = _source_agent(source)
     for a, b in zip(run.agent.anchor.parameters(), reference.actor.parameters()):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
@@ -521,6 +526,28 @@ def test_a_population_lets_its_anchors_go_together(source, tmp_path, monkeypatch
     unanchored = dataclasses.replace(configs[1], transfer=TransferConfig("policy", str(source), zero_shot_episodes=0))
     with pytest.raises(ValueError, match="transfer.actor_anchor"):
         train_population([configs[0], unanchored], [tmp_path / "c", tmp_path / "d"])
+
+
+def test_a_population_holds_its_temperatures_until_the_anchors_let_go(source, tmp_path, monkeypatch):
+    from trifinger_mj.training import train_population
+    alphas, original = [], Population.update
+
+    def update(self, batch):
+        alphas.append((self.anchor is not None, self.log_alpha.detach().clone()))
+        original(self, batch)
+
+    monkeypatch.setattr(Population, "update", update)
+    transfer = TransferConfig("policy", str(source), actor_anchor=1.0, anchor_steps=50, zero_shot_episodes=0,
+                              anchor_holds_temperature=True)
+    configs = [tiny_config(seed=k, total_steps=150, task=tiny_task("goal"), transfer=transfer) for k in (0, 1)]
+    train_population(configs, [tmp_path / "a", tmp_path / "b"])
+    held = [alpha for anchored, alpha in alphas if anchored]
+    free = [alpha for anchored, alpha in alphas if not anchored]
+    assert len(held) == 50 and all(torch.equal(alpha, held[0]) for alpha in held)
+    assert torch.equal(free[0], held[0]) and (free[-1] != held[0]).all()
+    other = dataclasses.replace(configs[1], transfer=dataclasses.replace(transfer, anchor_steps=80))
+    with pytest.raises(ValueError, match="anchor_fade_steps"):  # a shared temperature hold needs one schedule
+        train_population([configs[0], other], [tmp_path / "c", tmp_path / "d"])
 
 
 def test_bad_anchor_settings_name_the_value():
@@ -553,10 +580,12 @@ def test_an_anchor_floor_fades_to_zero_over_anchor_fade_steps(source, tmp_path, 
     train(tiny_config(task=tiny_task("goal"), transfer=transfer), tmp_path / "run")
     got = dict(zip(range(50, 301), weights))  # released at learning_starts (50): floor at 150, 0 at 230
     assert got[100] == pytest.approx(0.625) and got[150] == pytest.approx(0.25)
-    assert got[190] == pytest.approx(0.125) and got[220] == pytest.approx(0.25 * 10 / 80)
+    assert got[190] == pytest.approx(0.125) and got[229] == pytest.approx(0.25 / 80)
     assert all(got[t] is None for t in range(230, 301))  # let go: the anchor is dropped
     with pytest.raises(ValueError, match="transfer.anchor_fade_steps"):
         TransferConfig("policy", "s", actor_anchor=1.0, anchor_steps=10, anchor_final=0.1, anchor_fade_steps=-5)
+    with pytest.raises(ValueError, match="anchor_fade_steps=50 fades transfer.anchor_final, which is 0"):
+        TransferConfig("policy", "s", actor_anchor=1.0, anchor_steps=10, anchor_fade_steps=50)
 
 
 def test_a_run_whose_anchor_holds_the_temperature_learns_it_once_the_anchor_lets_go(source, tmp_path, monkeypatch):

@@ -304,12 +304,10 @@ class Run:
         if not anchor.actor_anchor:
             return 0.0
         since_release = max(0, self.progress.env_steps - self.progress.critic_warmup_until)
-        if since_release <= anchor.anchor_steps:
-            return anchor.actor_anchor + (anchor.anchor_final - anchor.actor_anchor) * since_release / anchor.anchor_steps
-        if not anchor.anchor_fade_steps:
-            return anchor.anchor_final
-        faded = min(1.0, (since_release - anchor.anchor_steps) / anchor.anchor_fade_steps)
-        return anchor.anchor_final * (1.0 - faded)
+        if anchor.anchor_fade_steps and since_release > anchor.anchor_steps:
+            return anchor.anchor_final * (1.0 - min(1.0, (since_release - anchor.anchor_steps) / anchor.anchor_fade_steps))
+        released = min(1.0, since_release / anchor.anchor_steps)
+        return anchor.actor_anchor + (anchor.anchor_final - anchor.actor_anchor) * released
 
     def take_critic_pretrain(self) -> int:
         """The critic-only updates owed before the first regular one (transfer.critic_pretrain), once."""
@@ -599,6 +597,12 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[str | Pa
 
 def _check_lockstep(configs: Sequence[TrainConfig]) -> None:
     first = configs[0]
+    held = first.transfer.anchor_holds_temperature and bool(first.transfer.actor_anchor)
+
+    def anchor_schedule(c: TrainConfig) -> tuple[float, int, float, int]:
+        t = c.transfer
+        return t.actor_anchor, t.anchor_steps, t.anchor_final, t.anchor_fade_steps
+
     for k, c in enumerate(configs):
         differs = [name for name, a, b in (("task", c.task, first.task),
                                            ("agent.batch_size", c.agent.batch_size, first.agent.batch_size),
@@ -612,11 +616,16 @@ def _check_lockstep(configs: Sequence[TrainConfig]) -> None:
                                            ("transfer.actor_anchor", bool(c.transfer.actor_anchor),
                                             bool(first.transfer.actor_anchor)),
                                            ("transfer.anchor_holds_temperature", c.transfer.anchor_holds_temperature,
-                                            first.transfer.anchor_holds_temperature)) if a != b]
+                                            first.transfer.anchor_holds_temperature),
+                                           # a held temperature is one for all until every anchor lets go
+                                           ("transfer.actor_anchor/anchor_steps/anchor_final/anchor_fade_steps",
+                                            anchor_schedule(c) if held else None,
+                                            anchor_schedule(first) if held else None)) if a != b]
         if differs:
             raise ValueError(f"population member {k} (seed={c.seed}) differs from member 0 in {differs}; members "
                              "step in lockstep and must share the task, batch size, update rate, threads, critic warm-up and "
-                             "whether the actor is anchored (transfer.actor_anchor, anchor_holds_temperature)")
+                             "whether the actor is anchored (transfer.actor_anchor, anchor_holds_temperature; with "
+                             "the temperature held, the anchor's whole schedule)")
 
 
 def _empty_batch(members: int, agent: SAC, batch_size: int) -> Batch:
@@ -690,7 +699,7 @@ def _population_loop(runs: list[Run], population: Population) -> None:
                     if population.anchor is not None:
                         weights = [run.anchor_weight() for run in runs]
                         population.set_anchor_weights(weights)
-                        if not any(weights):  # the anchors have let go: stop computing them
+                        if not any(weights[k] for k in active):  # let go (a stopped member's weight is frozen)
                             population.set_anchors([None] * len(runs))
                     for _ in range(updates):
                         _sample_all(runs, batch)

@@ -80,6 +80,10 @@ class TransferConfig:
         if self.actor_anchor and not self.anchor_steps:
             raise ValueError(f"transfer.actor_anchor={self.actor_anchor} needs transfer.anchor_steps > 0: the env "
                              "steps over which the anchor's weight falls to 0")
+        if self.actor_anchor and self.anchor_fade_steps and not self.anchor_final:
+            raise ValueError(f"transfer.anchor_fade_steps={self.anchor_fade_steps} fades transfer.anchor_final, which "
+                             "is 0: the anchor lets go after anchor_steps already; set anchor_final > 0 or "
+                             "anchor_fade_steps=0")
         if self.actor_anchor and self.mode == "none":
             raise ValueError(f"transfer.actor_anchor={self.actor_anchor} holds the actor near a loaded one; "
                              "transfer.mode is 'none': pick whole or policy, or set transfer.actor_anchor=0")

@@ -220,7 +220,7 @@ class Population(GraphedUpdates):
         self.anchor_holds_temperature = False
         self.anchor_weight = torch.zeros(members, device=self.device)
         if any(a.anchor is not None for a in agents):
-            holds = {a.anchor_holds_temperature for a in agents}
+            holds = {a.anchor_holds_temperature for a in agents if a.anchor is not None}
             if len(holds) > 1:
                 raise ValueError("a Population's members hold their temperature while anchored all or none "
                                  "(transfer.anchor_holds_temperature must be shared)")

@@ -111,6 +111,19 @@ VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets 
                           ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
                            "transfer.replay=true", "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000",
                            "transfer.anchor_final=0.03"]),
+    "policy_anchor_fade_hold": ("policy-only as policy_anchor_floor, the floor fading to 0 over the next 90 k env "
+                                "steps, the temperature held while anchored",
+                                ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
+                                 "transfer.replay=true", "transfer.actor_anchor=1.0", "transfer.anchor_steps=10000",
+                                 "transfer.anchor_final=0.1", "transfer.anchor_fade_steps=90000",
+                                 "transfer.anchor_holds_temperature=true"]),
+    "policy_layer_norm_fade_hold": ("policy-only as policy_anchor_fade_hold with a layer-normalised fresh critic "
+                                    "(RLPD's remedy for a critic the actor exploits off its data)",
+                                    ["transfer=policy_paper", "transfer.critic_pretrain=20000",
+                                     "transfer.temperature=source", "transfer.replay=true", "transfer.actor_anchor=1.0",
+                                     "transfer.anchor_steps=10000", "transfer.anchor_final=0.1",
+                                     "transfer.anchor_fade_steps=90000", "transfer.anchor_holds_temperature=true",
+                                     "agent.critic_layer_norm=true"]),
     "policy_pretrain_fresh": ("policy-only, 20 k critic-only updates at once on the source's buffer, "
                               "the buffer 50/50, a fresh temperature",
                               ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.replay=true"]),
@@ -163,7 +176,11 @@ def measure(out: Path, task: str, variant: str, steps: int) -> dict | None:
         with (folder / "evaluations.csv").open() as f:  # the first row is the zero-shot one, at env step 0
             rows = list(csv.DictReader(f))[1:]
         evals.append([float(r["fractional_success_mean"]) for r in rows])
-        eval_steps = [int(r["env_step"]) for r in rows]
+        steps_here = [int(r["env_step"]) for r in rows]
+        if eval_steps and steps_here != eval_steps:
+            raise SystemExit(f"{folder} evaluated at other env steps than the seeds before it: runs of different "
+                             "--eval-every in one condition folder")
+        eval_steps = steps_here
         zero_shot.append(summary["transfer"]["zero_shot"]["fractional_success_mean"])
         final.append(summary["final_eval"]["fractional_success_mean"])
     if not curves:
@@ -285,7 +302,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--steps", type=int, default=20_000)
-    parser.add_argument("--eval-every", type=int, default=BIN_STEPS, help="env steps between evaluations")
+    parser.add_argument("--eval-every", type=int, default=BIN_STEPS,
+                        help="env steps between evaluations (they run at the first episode end past each multiple)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("runs/finetune"))
     parser.add_argument("--results", type=Path, default=Path("results/finetune"))
