@@ -268,8 +268,11 @@ def figure(results: list[dict], path: Path) -> None:
     axes[0][0].set_ylabel("training episodes\n(2.5 k bins)")
     axes[1][0].set_ylabel("deterministic evaluation\n(30 episodes)")
     fig.suptitle("fractional success, mean of seeds; step 0: the zero-shot level; dotted: 0.8 x zero-shot", fontsize=9)
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    axes[0][0].legend(handles, labels, fontsize=7)
+    legend = {}  # every variant once, whichever task it ran on
+    for ax in axes[0]:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, handle)
+    axes[0][0].legend(list(legend.values()), list(legend), fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
