@@ -254,7 +254,7 @@ def figure(results: list[dict], path: Path) -> None:
     results = [r for r in results if r["variant"] in FIGURE_VARIANTS] or results
     tasks = list(dict.fromkeys(r["task"] for r in results))
     fig, axes = plt.subplots(2, len(tasks), figsize=(4.2 * len(tasks), 6.6), squeeze=False, sharey=True)
-    colours = {name: f"C{i % 10}" for i, name in enumerate(dict.fromkeys([*FIGURE_VARIANTS, *VARIANTS]))}
+    colours = {name: f"C{i % 10}" for i, name in enumerate(dict.fromkeys(r["variant"] for r in results))}
     for column, task in enumerate(tasks):
         for r in (r for r in results if r["task"] == task):
             bins_x = (np.arange(len(r["curve"])) + 1) * BIN_STEPS / 1000
