@@ -609,12 +609,38 @@ def test_a_run_whose_anchor_holds_the_temperature_learns_it_once_the_anchor_lets
     ("whole", dict(mode="whole", replay=True, critic_warmup=5000, critic_pretrain=0, actor_anchor=1.0,
                    anchor_steps=10000, anchor_final=0.1)),
     ("policy", dict(mode="policy", replay=True, temperature="source", critic_pretrain=20000, actor_anchor=1.0,
-                    anchor_steps=10000, anchor_final=0.1)),
+                    anchor_steps=10000, anchor_final=0.1, anchor_fade_steps=90000, anchor_holds_temperature=True,
+                    fresh_critic_layer_norm=True)),
     ("whole_paper", dict(mode="whole", replay=False, critic_warmup=0, actor_anchor=0.0)),
     ("policy_paper", dict(mode="policy", replay=False, critic_pretrain=0, actor_anchor=0.0, temperature=None)),
 ])
 def test_the_transfer_presets_are_the_measured_settings(preset, expected):
-    # docs/transfer.md: bench finetune's replay_warmup_anchor and policy_anchor_floor, and the paper's pipeline.
+    # docs/transfer.md: bench finetune's replay_warmup_anchor and policy_layer_norm_fade_hold, and the paper's pipeline.
     from test_train_cli import composed
     transfer = composed([f"transfer={preset}", "transfer.source=somewhere"]).transfer
     assert {k: getattr(transfer, k) for k in expected} == expected
+
+
+def test_a_layer_normalised_fresh_critic_is_the_run_agents_and_only_for_policy_only_transfer(source, tmp_path):
+    from trifinger_mj.config import config_from_dict, config_to_dict
+    transfer = TransferConfig("policy", str(source), fresh_critic_layer_norm=True, zero_shot_episodes=0)
+    config = tiny_config(task=tiny_task("goal"), transfer=transfer)
+    assert config.agent.critic_layer_norm  # what the run builds, saves and is resumed or evaluated with
+    assert config_from_dict(config_to_dict(config)) == config
+    train(config, tmp_path / "run")
+    parts = torch.load(tmp_path / "run" / "checkpoints" / "final.pt", weights_only=False)["parts"]
+    assert any(k.startswith("norm_weights") for k in parts["critic"])
+    source_parts = torch.load(source / "checkpoints" / "final.pt", weights_only=False)["parts"]
+    assert not any(k.startswith("norm_weights") for k in source_parts["critic"])
+    with pytest.raises(ValueError, match="fresh_critic_layer_norm=true .* 'whole', whose critic is the source's"):
+        TransferConfig("whole", "s", fresh_critic_layer_norm=True)
+    with pytest.raises(ValueError, match="transfer.fresh_critic_layer_norm"):
+        TransferConfig("policy", "s", fresh_critic_layer_norm=1)
+    with pytest.raises(ValueError, match="agent.crossq=true"):
+        tiny_config(transfer=transfer, agent=dataclasses.replace(config.agent, critic_layer_norm=False, crossq=True, tau=1.0))
+
+
+def test_the_policy_preset_records_the_layer_normalised_critic_it_builds(tmp_path):
+    from test_train_cli import composed
+    config = composed(["transfer=policy", "transfer.source=somewhere"])
+    assert config.transfer.fresh_critic_layer_norm and config.agent.critic_layer_norm

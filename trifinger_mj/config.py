@@ -93,6 +93,12 @@ class TrainConfig:
     stop_metric: str = "fractional_success_mean"  # the evaluation's measure stop_at applies to
 
     def __post_init__(self) -> None:
+        if self.transfer.fresh_critic_layer_norm and not self.agent.critic_layer_norm:
+            if self.agent.crossq:
+                raise ValueError("transfer.fresh_critic_layer_norm=true layer-normalises the fresh critic, and "
+                                 "agent.crossq=true batch-renormalises it instead; set one of them false")
+            # Policy-only transfer builds its critic fresh: the run's agent is the one with the layer norm.
+            object.__setattr__(self, "agent", dataclasses.replace(self.agent, critic_layer_norm=True))
         check("", [
             ("seed", non_negative_int, "a non-negative integer"),
             ("total_steps", is_int, "an integer number of env steps"),

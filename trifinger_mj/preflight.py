@@ -79,6 +79,8 @@ def member_configs(cfg: DictConfig) -> tuple[list[TrainConfig], list[dict[str, A
             configs.append(checked_config(records[-1]))
         except (TypeError, ValueError) as err:
             raise type(err)(f"population member seed={config.seed + k}: {err}") from None
+    for record, config in zip(records, configs):  # the record names the critic the run builds
+        record["agent"]["critic_layer_norm"] = config.agent.critic_layer_norm  # (transfer.fresh_critic_layer_norm)
     return configs, records
 
 

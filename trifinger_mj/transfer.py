@@ -12,7 +12,8 @@ to the curves): the loaded networks' Adam state (``optimizer``), the temperature
 critic warm-up with the actor frozen (``critic_warmup`` env steps, and ``critic_pretrain`` updates at once
 before the first regular one: the critic learns the loaded policy's values before the policy follows it),
 an anchor that holds the released actor near the loaded one (``actor_anchor``, a KL term whose weight falls
-to ``anchor_final`` over ``anchor_steps``), and the source run's replay buffer, relabelled
+to ``anchor_final`` over ``anchor_steps``, then to 0 over ``anchor_fade_steps``), a layer-normalised fresh
+critic for policy-only transfer (``fresh_critic_layer_norm``), and the source run's replay buffer, relabelled
 with this run's reward, sampled beside the new data (``replay``, ``replay_fraction``). All off, the
 settings are the paper's SB3 pipeline: load the parts and learn on fresh data.
 """
@@ -51,6 +52,7 @@ class TransferConfig:
     anchor_final: float = 0.0  # the weight from then on (0: the anchor lets go)
     anchor_fade_steps: int = 0  # env steps after anchor_steps over which anchor_final falls linearly to 0 (0: held)
     anchor_holds_temperature: bool = False  # the temperature takes no step while the anchor holds the actor
+    fresh_critic_layer_norm: bool = False  # policy-only: the fresh critic layer-normalised (sets agent.critic_layer_norm)
 
     def __post_init__(self) -> None:
         # Types only: whether the source exists and holds a checkpoint is checked before a run trains
@@ -76,6 +78,7 @@ class TransferConfig:
              f"a number from 0 to transfer.actor_anchor={self.actor_anchor}"),
             ("anchor_fade_steps", non_negative_int, "a non-negative integer number of env steps (0: held at anchor_final)"),
             ("anchor_holds_temperature", is_bool, "true or false"),
+            ("fresh_critic_layer_norm", is_bool, "true or false"),
         ], lambda name: getattr(self, name))
         if self.actor_anchor and not self.anchor_steps:
             raise ValueError(f"transfer.actor_anchor={self.actor_anchor} needs transfer.anchor_steps > 0: the env "
@@ -87,6 +90,11 @@ class TransferConfig:
         if self.actor_anchor and self.mode == "none":
             raise ValueError(f"transfer.actor_anchor={self.actor_anchor} holds the actor near a loaded one; "
                              "transfer.mode is 'none': pick whole or policy, or set transfer.actor_anchor=0")
+        if self.fresh_critic_layer_norm and self.mode != "policy":
+            raise ValueError(f"transfer.fresh_critic_layer_norm=true layer-normalises the critic that policy-only "
+                             f"transfer builds fresh; transfer.mode is {self.mode!r}, whose critic is "
+                             + ("the source's: set agent.critic_layer_norm to match it" if self.mode == "whole"
+                                else "this run's own: set agent.critic_layer_norm=true"))
         if self.mode not in MODES:
             raise ValueError(f"transfer.mode={self.mode!r} is unknown; allowed: {list(MODES)}")
         if self.mode != "none" and not self.source:

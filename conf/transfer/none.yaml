@@ -16,3 +16,4 @@ anchor_steps: 0             # env steps over which that weight falls linearly to
 anchor_final: 0.0           # the weight from then on (0: the anchor lets go)
 anchor_fade_steps: 0        # env steps after anchor_steps over which anchor_final falls on to 0 (0: held)
 anchor_holds_temperature: false  # the temperature takes no step while the anchor holds the actor
+fresh_critic_layer_norm: false   # policy-only: the fresh critic layer-normalised (sets agent.critic_layer_norm)
