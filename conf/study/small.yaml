@@ -81,7 +81,13 @@ conditions:
   scratch:                 # the baseline (Figs 5-13)
     overrides: [+experiment=small/baseline]
   # transfer=whole / policy bring the source's replay buffer and warm the critic up first (conf/transfer/,
-  # docs/transfer.md); transfer=whole_paper / policy_paper are the paper's pipeline.
+  # docs/transfer.md); transfer=whole_paper / policy_paper are the paper's pipeline. Since 2026-12-20
+  # transfer=policy builds a layer-normalised fresh critic and its anchor lets go (fades out by about 105 k;
+  # the temperature held while it holds): exploratory at 150 k on one source (docs/transfer.md), adopted
+  # with a confirmatory test written before these runs: on random size, the study's 5 sources, the late
+  # endpoint of this policy condition against the held-floor one exported at a440aba (results/finetune/
+  # study_policy_floor), Welch's t, two-sided 5 % (not paired: the sources are retrained for them). Whole-model transfer keeps the held floor: its
+  # critic is the source's, trained without layer norm.
   whole:                   # whole-model fine-tuning (Figs 5-7)
     overrides: [+experiment=small/finetune, transfer=whole]
     source: fixed
