@@ -7,6 +7,7 @@ import os
 import signal
 import time
 
+import mujoco
 import numpy as np
 import pytest
 import torch
@@ -47,6 +48,7 @@ def test_train_writes_logs_and_checkpoints(tmp_path):
     summary = train(tiny_config(), tmp_path)
     assert summary["env_steps"] == 300 and summary["episodes"] == 12
     assert summary["updates"] == 300 - 50 + 1  # one update per env step from learning_starts on
+    assert summary["versions"]["mujoco"] == mujoco.__version__ and summary["versions"]["torch"] == torch.__version__
     episodes = read_csv(tmp_path / "episodes.csv")
     assert [int(r["env_step"]) for r in episodes] == list(range(25, 301, 25))
     assert len(read_csv(tmp_path / "evaluations.csv")) == 1

@@ -21,6 +21,7 @@ import dataclasses
 import functools
 import json
 import math
+import platform
 import shutil
 import signal
 import time
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+import mujoco
 import numpy as np
 import torch
 import yaml
@@ -466,7 +468,8 @@ class Run:
                    "wall_time_s": progress.wall_time, "stage_switches": self.curriculum.switches,
                    "curriculum_stages": list(self.config.curriculum.stages),
                    "transfer": self.transfer_info, "final_eval": final_eval, "stopped": progress.stopped,
-                   "best_eval": {"env_step": progress.best_eval_step, "fractional_success_mean": progress.best_eval}}
+                   "best_eval": {"env_step": progress.best_eval_step, "fractional_success_mean": progress.best_eval},
+                   "versions": library_versions()}
         tmp = self.summary_path.with_suffix(".json.tmp")  # a kill mid-write must not leave half a summary
         tmp.write_text(json.dumps(summary, indent=2))
         tmp.replace(self.summary_path)
@@ -486,6 +489,13 @@ class Run:
     def close(self) -> None:
         if hasattr(self, "log"):
             self.log.close()
+
+
+def library_versions() -> dict[str, str]:
+    """What a run's numbers depend on beyond its settings: the same seed on another MuJoCo or PyTorch
+    build trains a run that agrees only to a few digits at first and then drifts apart."""
+    return {"python": platform.python_version(), "mujoco": mujoco.__version__, "torch": torch.__version__,
+            "numpy": np.__version__}
 
 
 @contextlib.contextmanager
