@@ -186,6 +186,34 @@ def test_a_time_to_threshold_neither_condition_reached_is_no_measurement():
     assert claims.verdict("no_gain", result) == "agrees"
 
 
+def test_a_time_to_threshold_from_above_the_threshold_is_not_testable(synthetic):
+    """Whole-model transfer starts at 0.5 zero-shot in every seed, above the threshold (0.8 x scratch's late
+    level, about 0.42): its time to threshold is its first window whatever it learns, so claim 4 (converges
+    faster, task 2) is not judged on it; the jump start's claim 3 is."""
+    root, study = synthetic
+    results = study_report.claim_results(study, root / "results")
+    data = study_report.load_task(study, root / "results", "goal").endpoints
+    assert min(data.of("whole", "jump").values()) >= data.threshold
+    assert results["4"].verdict == "not testable" and "starts at or above the threshold" in results["4"].missing
+    assert results["4"].result is not None  # shown, with the reason
+    data.values["whole"][0]["jump"] = 0.0  # one seed below: a measurement again
+    assert claims.started_past_threshold(data, results["4"].claim) == ""
+
+
+def test_the_margin_of_two_drops_is_relative_to_the_level_before_the_switch():
+    """Two curricula compared on their drops: b's drop is near 0, so a margin relative to it would be 0 and
+    "no gain" could only agree on a significant loss; relative to b's level before the switch it is not."""
+    data = claims.Endpoints("mass", 1000.0, None)
+    for name, drops in (("three_stage", [0.03, 0.01, 0.02, 0.025, 0.015]), ("two_stage_400", [0.0, 0.004, -0.002, 0.001, 0.003])):
+        data.values[name] = {seed: {"drop": drop} for seed, drop in enumerate(drops)}
+        data.switches[name] = {seed: [{"switch": 130, "before": 0.5, "drop": drop}] for seed, drop in enumerate(drops)}
+    before = {seed: rows[-1]["before"] for seed, rows in data.switches["two_stage_400"].items()}
+    result = claims.compare(data, "drop", "three_stage", "two_stage_400", paired=True, relative_margin=0.2,
+                            seeds_before=before)
+    assert result.reference == pytest.approx(0.5) and result.margin == pytest.approx(0.1)
+    assert claims.verdict("no_gain", result) == "agrees"
+
+
 def test_a_run_without_a_switch_has_no_drop():
     """A condition that never switched has no drop to judge; a drop of 0 would make "no drop" agree."""
     steps = np.arange(1, 101) * 100.0
@@ -234,7 +262,8 @@ def test_report_rows_and_figures(synthetic, tmp_path):
 def test_report_without_results_says_not_run_yet(tmp_path):
     study = load_study(SMALL)
     text = study_report.build_report(study, tmp_path / "nothing", tmp_path / "docs").read_text()
-    assert f"0 agree, 0 disagree, 0 inconclusive at this scale, {len(claims.CLAIMS)} not run yet" in text
+    assert (f"0 agree, 0 disagree, 0 inconclusive at this scale, 0 not testable as designed, {len(claims.CLAIMS)} "
+            "not run yet") in text
 
 
 def test_a_late_window_before_a_switch_fails_the_study_file(tmp_path):

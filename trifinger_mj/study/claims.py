@@ -16,7 +16,9 @@ Endpoints, per seed (the exported runs of trifinger_mj.analyze; spans in env ste
 - drop: the curve's mean over drop_span env steps before a curriculum's switch into the target task minus its
   mean over drop_span after it (lower is better; none without a switch, so that a claim on a condition that
   never switched is not run rather than judged on a drop of 0 by construction); first_drop: the same at its
-  first switch.
+  first switch. A drop's margin is relative to the level before the switch (b's, where two are compared).
+A time to threshold where every seed of a compared condition starts (zero-shot) at or above the threshold is
+"not testable": it is the first window by construction, and the jump start's claim says what it would.
 """
 
 from __future__ import annotations
@@ -308,7 +310,11 @@ def compare(data: Endpoints, endpoint: str, a: str, b: str | None, paired: bool,
     if endpoint in LOWER_IS_BETTER:  # the gain is b - a: the steps or the drop a saves
         comparison = dataclasses.replace(comparison, effect=-comparison.effect, low=-comparison.high,
                                          high=-comparison.low)
-    reference = abs(float(np.mean(list(vb.values()))))
+    # A drop's margin is relative to the level it drops from (b's, before its switch), not to b's drop,
+    # which may be near 0 and leave no margin at all.
+    before = [v for seed, v in (seeds_before or {}).items() if seed in vb]
+    reference = abs(float(np.mean(before))) if endpoint in ("drop", "first_drop") and before else \
+        abs(float(np.mean(list(vb.values()))))
     reached = {}
     if endpoint == "ttt":
         hits = {name: [data.reached.get(name, {}).get(s, False) for s in data.of(name, "ttt")] for name in (a, b)}
@@ -351,7 +357,7 @@ def shares_seeds(conditions: dict[str, Any], a: str, b: str | None) -> bool:
 @dataclass
 class Judged:
     claim: Claim
-    verdict: str  # agrees / disagrees / inconclusive / not run yet
+    verdict: str  # agrees / disagrees / inconclusive / not testable (missing says why) / not run yet
     result: Result | None
     secondary: list[Result]
     missing: str = ""
@@ -370,9 +376,9 @@ def judge(claim: Claim, data: Endpoints | None, conditions: dict[str, Any], sett
 
     def one(endpoint: str, a: str, b: str | None) -> Result | None:
         before = None
-        if b is None:  # the margin of a drop is relative to the level before its switch
+        if endpoint in ("drop", "first_drop"):  # the margin of a drop is relative to the level before the switch
             which = 0 if endpoint == "first_drop" else -1
-            before = {s: rows[which]["before"] for s, rows in data.switches.get(a, {}).items() if rows}
+            before = {s: rows[which]["before"] for s, rows in data.switches.get(b or a, {}).items() if rows}
         return compare(data, endpoint, a, b, shares_seeds(conditions, a, b), margin, before)
 
     result = one(claim.endpoint, claim.a, claim.b)
@@ -382,7 +388,22 @@ def judge(claim: Claim, data: Endpoints | None, conditions: dict[str, Any], sett
                                                       f"{' or '.join(missing) or claim.a}")
     secondary = [r for e, a, b in claim.secondary if (e != "ttt" or data.threshold is not None)
                  and (r := one(e, a, b)) is not None]
+    started_past = started_past_threshold(data, claim) if claim.endpoint == "ttt" else ""
+    if started_past:
+        return Judged(claim, "not testable", result, secondary, started_past)
     return Judged(claim, verdict(claim.kind, result), result, secondary)
+
+
+def started_past_threshold(data: Endpoints, claim: Claim) -> str:
+    """Why a time to threshold measures nothing beyond the jump start, or "": a condition whose every seed
+    starts (zero-shot) at or above the threshold reaches it in its first window by construction."""
+    for name in (claim.a, claim.b):
+        jumps = data.of(name, "jump") if name is not None else {}
+        if jumps and len(jumps) == len(data.of(name, "ttt")) and min(jumps.values()) >= data.threshold:
+            return (f"every seed of {name} starts at or above the threshold (zero-shot {min(jumps.values()):.3f} "
+                    f"and up, threshold {data.threshold:.3f}): its time to threshold is its first window by "
+                    "construction, a restatement of the jump start")
+    return ""
 
 
 def judge_all(claims: Sequence[Claim], tasks: dict[str, Endpoints], conditions: dict[str, Any],
