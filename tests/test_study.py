@@ -598,3 +598,18 @@ def test_exported_text_holds_no_path_of_this_machine(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     text = f'{{"checkpoint": "{tmp_path}/runs/study/x/seed=0/checkpoints/final.pt", "other": "/elsewhere/a"}}'
     assert _portable(text.encode()) == b'{"checkpoint": "runs/study/x/seed=0/checkpoints/final.pt", "other": "/elsewhere/a"}'
+
+
+def test_an_exported_transfer_source_holds_no_path_of_this_machine(tiny_study, monkeypatch):
+    """transfer.pt is a pickle, not text: the paths in its record (out_dir, transfer.source) are cut as well."""
+    from trifinger_mj.agent.checkpoint import read_extra
+    root, plan, _ = tiny_study
+    monkeypatch.chdir(root)  # the machine's working directory, as for a study run from its repository
+    run = next(r for r in plan.runs if r.phase == "pretrain")
+    exported = root / "results" / run.export_key / TRANSFER_CHECKPOINT
+    assert str(root) in repr(read_extra(run.run_dir / "checkpoints" / "final.pt"))
+    exported.unlink()
+    export_run(plan, run)
+    assert str(root) not in repr(read_extra(exported)) and read_extra(exported)["record"]["out_dir"] == "runs"
+    agent = SAC(56, 9, SACConfig(device="cpu", hidden_sizes=(32, 32)))
+    assert load(exported, agent, WHOLE_MODEL).counters["env_steps"] == run.total_steps

@@ -132,16 +132,18 @@ def load(path: str | os.PathLike, agent: SAC, parts: Iterable[str] = WHOLE_MODEL
     return LoadedCheckpoint(parts, data["meta"], dict(saved.get("counters", {})), data["extra"])
 
 
-def save_parts(source: str | os.PathLike, path: str | os.PathLike, parts: Iterable[str] = WHOLE_MODEL) -> None:
+def save_parts(source: str | os.PathLike, path: str | os.PathLike, parts: Iterable[str] = WHOLE_MODEL,
+               extra: dict | None = None) -> None:
     """Write a copy of checkpoint `source` that holds only `parts` and its counters (atomically): what a
-    transfer loads, without the optimizer state a resumed run needs (about half the file)."""
+    transfer loads, without the optimizer state a resumed run needs (about half the file). ``extra``, if
+    given, replaces the source's extra record."""
     parts = tuple(parts)
     data = _read(source)
     missing = [p for p in parts if p not in data["parts"]]
     if missing:
         raise ValueError(f"{source} has no part(s) {missing}; it has {list(data['parts'])}")
     keep = {p: data["parts"][p] for p in (*parts, "counters") if p in data["parts"]}
-    _write(path, {**data, "parts": keep})
+    _write(path, {**data, "parts": keep, **({"extra": extra} if extra is not None else {})})
 
 
 def _write(path: str | os.PathLike, payload: dict) -> None:

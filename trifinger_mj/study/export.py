@@ -77,7 +77,7 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
     same_summary = (out / "summary.json").exists() and (out / "summary.json").read_bytes() == summary
     changed = False
     if run.phase == "pretrain" and not (transfer.exists() and same_summary):
-        save_parts(final, transfer)
+        save_parts(final, transfer, extra=_portable_object(read_extra(final)))
         changed = True
     if not evaluated and (out / "eval").exists():
         shutil.rmtree(out / "eval")
@@ -113,6 +113,17 @@ def _portable(data: bytes) -> bytes:
     """Exported text with this machine's working directory cut from its paths: results/ is read on other
     machines, where `runs/...` means the same run and `/home/someone/...` nothing."""
     return data.replace(f"{Path.cwd().resolve()}{os.sep}".encode(), b"")
+
+
+def _portable_object(value: Any) -> Any:
+    """_portable for the strings of a checkpoint's record (a pickled dict, not text: transfer.pt)."""
+    if isinstance(value, str):
+        return _portable(value.encode()).decode()
+    if isinstance(value, dict):
+        return {k: _portable_object(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_portable_object(v) for v in value)
+    return value
 
 
 def run_export(plan: Plan, runs: list[RunSpec]) -> list[str]:
