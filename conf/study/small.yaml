@@ -17,7 +17,8 @@
 # Budgets (env steps) and the wall-time arithmetic. A population of 3 seeds in one one-thread process
 # trained about 100 env steps/s per member (300/s per process, evaluations during training included) in
 # this study's first run (2026-12-17), with 2 such processes side by side:
-#   pre-training  fixed push  5 seeds to stop_at=0.9, capped at 600 k (220-240 k in 3 seeds: about 1,200 k)
+#   pre-training  fixed push  5 seeds to stop_at=0.9, capped at 600 k (70-130 k on 2026-12-20: one population
+#                             of 5 stopped after 20 min beside another job; 120-200 k in the first run)
 #                 grasp       5 seeds x 100 k =   500 k   (the paper's tenth of the push grasps nothing here)
 #   target tasks  size 7 + goal 7 + mass 6 = 20 conditions x 5 seeds = 100 runs x 150 k = 15,000 k
 #   training      16,700 k / (2 x 300/s)                                   = about 7 h 45 min

@@ -47,6 +47,12 @@ config:
     replay: false
     replay_fraction: 0.5
     zero_shot_episodes: 100
+    actor_anchor: 0.0
+    anchor_steps: 0
+    anchor_final: 0.0
+    anchor_fade_steps: 0
+    anchor_holds_temperature: false
+    fresh_critic_layer_norm: false
   agent:
     name: cpu_fast
     gamma: 0.99
