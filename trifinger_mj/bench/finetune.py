@@ -272,7 +272,8 @@ def figure(results: list[dict], path: Path) -> None:
         axes[1][column].set_xlabel("env steps (k)")
     axes[0][0].set_ylabel("training episodes\n(2.5 k bins)")
     axes[1][0].set_ylabel("deterministic evaluation\n(30 episodes)")
-    fig.suptitle("fractional success, mean of seeds; step 0: the zero-shot level; dotted: 0.8 x zero-shot", fontsize=9)
+    sep = "; " if len(tasks) > 1 else "\n"  # one column is too narrow for the line
+    fig.suptitle(f"fractional success, mean of seeds{sep}step 0: the zero-shot level; dotted: 0.8 x zero-shot", fontsize=9)
     legend = {}  # every variant once, whichever task it ran on
     for ax in axes[0]:
         for handle, label in zip(*ax.get_legend_handles_labels()):
