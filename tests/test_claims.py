@@ -252,6 +252,8 @@ def test_report_rows_and_figures(synthetic, tmp_path):
     assert len(rows) == len(claims.CLAIMS)
     assert sum("not run yet" in r for r in rows) == sum(c.task != "goal" for c in claims.CLAIMS)
     assert "| two_stage_middle | 1 | 20 k |" in text  # the switch table
+    row = next(line for line in text.splitlines() if line.startswith("| two_stage_middle | 1 |"))
+    assert "(none of the 5 seeds that dropped recovered)" in row  # 0.6 to 0.1, back to 0.6 only at the end
     for kind in ("finetune", "across", "curriculum", "best", "evaluation"):
         assert f"images/study_goal_{kind}.png" in text and (tmp_path / "images" / f"study_goal_{kind}.png").is_file()
     mtimes = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}

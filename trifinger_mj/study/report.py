@@ -251,20 +251,24 @@ def switch_table(study: Study, data: TaskData) -> list[str]:
             continue
         for k in range(max(len(v) for v in per_seed.values())):
             at = [v[k] for v in per_seed.values() if len(v) > k]
-            recovered = [row["recovery"] for row in at if row["recovery"] is not None]
+            # a seed that did not drop is back at its level in its first window: no recovery to time
+            dropped = [row for row in at if row["drop"] > 0]
+            recovered = [row["recovery"] for row in dropped if row["recovery"] is not None]
             evaluated = [row["eval_before"] for row in at if row["eval_before"] is not None]
             rows.append(f"| {name} | {k + 1} | {steps_text(float(np.median([row['switch'] for row in at])))} | "
                         f"{_mean_ci([row['before'] for row in at])} | {_mean_ci(evaluated)} | "
                         f"{_mean_ci([row['after'] for row in at])} | {_mean_ci([row['drop'] for row in at])} | "
-                        + (f"{steps_text(float(np.median(recovered)))} ({len(recovered)}/{len(at)} recovered)"
-                           if recovered else f"- (0/{len(at)} recovered)") + " |")
+                        + (f"{steps_text(float(np.median(recovered)))} ({len(recovered)} of the {len(dropped)} "
+                           "seeds that dropped recovered)" if recovered else
+                           f"- (none of the {len(dropped)} seeds that dropped recovered)" if dropped else
+                           "- (no seed dropped)") + " |")
     if not rows:
         return []
     span = steps_text(float(study.report["drop_span"]))
     return ["", f"Curricula at their switches (means over seeds [95 % t interval]; levels over {span} env steps "
             "of the training curve before and after; the evaluation is the last during training before the switch, "
             "on the target task; recovery: env steps until the rolling mean is back at the level before, median "
-            "over the seeds that got there):", "",
+            "over the seeds that dropped and got back):", "",
             "| condition | switch | at env step | level before (the stage's success) | target-task evaluation before "
             "| level after | drop | recovery |", "|---|---|---|---|---|---|---|---|", *rows]
 
