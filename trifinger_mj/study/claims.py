@@ -136,7 +136,9 @@ CLAIMS = [
        "two_stage_middle", "two_stage_late", [("ttt", "two_stage_middle", "two_stage_late")]),
     _c("21", "size", "5.2", "All approaches beat the baseline on task 1 (Fig 11): whole-model fine-tuning.",
        "better", "late", "whole", "scratch"),
-    _c("22", "size", "5.2", "... the 3-stage curriculum.", "better", "late", "three_stage", "scratch"),
+    _c("22", "size", "5.2", "... the 3-stage curriculum.", "better", "late", "three_stage", "scratch",
+       note="the same comparison as claim 16 with the opposite hypothesis: the paper's Fig 11 and its text disagree, "
+            "and both are tested"),
     _c("23", "size", "5.2", "... the 2-stage curriculum (switch at 1200).", "better", "late", "two_stage_middle",
        "scratch", [("ttt", "two_stage_middle", "scratch")]),
     _c("24", "size", "5.2", "The 2-stage curriculum (1200) is the best strategy on task 1: against fine-tuning.",
