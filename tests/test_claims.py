@@ -275,3 +275,15 @@ def test_a_late_window_before_a_switch_fails_the_study_file(tmp_path):
     path.write_text(yaml.safe_dump(raw))
     with pytest.raises(ValueError, match="late_from.*two_stage_late"):
         load_study(path)
+
+
+def test_the_report_says_when_the_endpoints_were_registered(synthetic, tmp_path):
+    root, study = synthetic
+    text = study_report.build_report(study, root / "results", tmp_path).read_text()
+    assert f"- Registered: {study.report['registered']}" in text and "b707795" in study.report["registered"]
+    raw = yaml.safe_load(SMALL.read_text())
+    raw["report"]["registered"] = 2026
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ValueError, match="report: registered.*2026"):
+        load_study(path)

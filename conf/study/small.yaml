@@ -139,6 +139,13 @@ report:
   early_fraction: 0.3      # early evaluations: the evaluations during training in the first 30 % of the budget
   drop_span: 5000          # drop at a switch: the curve's mean over 5 k env steps before it minus the 5 k after
   relative_margin: 0.2     # "no gain", "matches", "not worse", "no drop": within 20 % of the reference's mean
+  registered: >-
+    the endpoints, verdict rules and margins were fixed at commit b707795 (2026-12-18), after a 3-seed pilot
+    of this study had been seen (its report: git show 8c8141d:docs/study.md); every run reported here was
+    trained after that. Amended on 2026-12-20, after the 5-seed results of random size and random goal had
+    been seen, in two ways that each remove a verdict the construction decided rather than choose between
+    outcomes: a time to threshold from above the threshold is not testable, and two drops are compared with a
+    margin relative to the level before the switch instead of to a drop near 0.
 rate:                      # assumed until runs of this study have measured it
   steps_per_s: 215          # a one-thread single run beside another job (3 x 100/s in a population, / 1.4)
   eval_steps_per_s: 1000

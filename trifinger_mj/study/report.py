@@ -332,6 +332,7 @@ def setup_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData],
         f"**early evaluations**, the mean of the evaluations during training (on the target task) in the first "
         f"{s['early_fraction']:.0%} of B; **in / ood**, the final evaluation; **drop**, the curve's mean over "
         f"{steps_text(float(s['drop_span']))} env steps before a switch minus the mean over as many after.",
+        *([f"- Registered: {s['registered']}"] if s.get("registered") else []),
         f"- Evaluation: the final agent's deterministic policy, {study.evaluation['episodes']} episodes per split "
         f"from seed {study.evaluation['seed']} (held out from the evaluations during training).",
         "- Statistics (trifinger_mj/stats.py): the gain of a over b (b minus a where lower is better) with a 95 % "
