@@ -124,6 +124,12 @@ VARIANTS = {  # name: (what it is, its overrides); "lr=X" in the overrides sets 
                                      "transfer.anchor_steps=10000", "transfer.anchor_final=0.1",
                                      "transfer.anchor_fade_steps=90000", "transfer.anchor_holds_temperature=true",
                                      "agent.critic_layer_norm=true"]),
+    "policy_layer_norm_fade": ("policy-only as policy_layer_norm_fade_hold with the temperature learned throughout "
+                               "(is the held temperature what lifts the entropy as the anchor fades?)",
+                               ["transfer=policy_paper", "transfer.critic_pretrain=20000",
+                                "transfer.temperature=source", "transfer.replay=true", "transfer.actor_anchor=1.0",
+                                "transfer.anchor_steps=10000", "transfer.anchor_final=0.1",
+                                "transfer.anchor_fade_steps=90000", "agent.critic_layer_norm=true"]),
     "policy_layer_norm_floor": ("policy-only as policy_anchor_floor (transfer=policy) with a layer-normalised fresh "
                                 "critic: layer norm without the fade",
                                 ["transfer=policy_paper", "transfer.critic_pretrain=20000", "transfer.temperature=source",
