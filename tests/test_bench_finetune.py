@@ -3,6 +3,7 @@
 
 import csv
 import json
+import sys
 
 import pytest
 
@@ -79,3 +80,13 @@ def test_an_eval_interval_that_does_not_divide_the_steps_is_refused(tmp_path, ca
         finetune.main(["--source", str(tmp_path), "--steps", "10000", "--eval-every", "3000", "--report-only",
                        "--out", str(tmp_path / "out")])
     assert "--eval-every=3000 must be a positive divisor of --steps=10000" in capsys.readouterr().err
+
+
+def test_a_run_resumes_exactly_and_stops_with_the_bench(tmp_path, capsys):
+    # the buffer is checkpointed, so a stopped bench resumes its runs where they were
+    assert "save_replay=true" in finetune.command(tmp_path / "src", tmp_path, "size", "paper", 3, 20_000, 2500)
+    # each run is told to watch this process (trifinger_mj/lifetime.py): it stops when the bench dies
+    watches_us = ("import os, sys; "
+                  "sys.exit(0 if os.environ.get('TRIFINGER_MJ_LAUNCHER', '').endswith(f':{os.getppid()}') else 3)")
+    finetune.run_all([("fixed", "paper", [sys.executable, "-c", watches_us])], 1, tmp_path / "logs")
+    assert "finished fixed/paper" in capsys.readouterr().out

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from trifinger_mj.bench import choices
+from trifinger_mj.lifetime import child_env
 
 BIN_STEPS = 2500
 KEEP_RATIO = 0.8  # the lowest bin after the first must stay above this fraction of the zero-shot level
@@ -37,8 +38,9 @@ LATE_FRACTION = 0.4  # the late evaluations: those in the last 40 % of the run, 
 # The small study's shared settings (conf/study/small.yaml), with the learning rate of its first 20 k steps
 # of 150 k (1e-3 falling toward 1e-4): lr_final = 1e-3 - 0.9e-3 x 20 / 150 at --steps 20000 (see main).
 # Deterministic evaluations every bin, on 30 episodes: competence without the exploration noise that the
-# training episodes carry.
-SHARED = ["task.env.max_target_step=0.03", "eval.episodes=30", "torch_threads=1", "save_replay=false", "quiet=true"]
+# training episodes carry. The replay buffer is checkpointed (about 75 MB a seed at 150 k) so that a bench
+# stopped and rerun resumes its runs exactly: without it a resumed fine-tune falls as an extended run does.
+SHARED = ["task.env.max_target_step=0.03", "eval.episodes=30", "torch_threads=1", "save_replay=true", "quiet=true"]
 SOURCE_LR = 0.001  # the learning rate a variant starts from unless it names its own
 TASKS = {
     "fixed": ["+experiment=small/pretrain_fixed"],  # the source's own task
@@ -299,7 +301,9 @@ def run_all(jobs: list[tuple[str, str, list[str]]], parallel: int, logs: Path) -
         while pending and len(running) < parallel:
             task, variant, cmd = pending.pop(0)
             log = (logs / f"{task}_{variant}.log").open("a")
-            running.append((task, variant, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), time.monotonic()))
+            # child_env: the run checkpoints and stops when this process dies, whatever killed it
+            process = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env())
+            running.append((task, variant, process, time.monotonic()))
             print(f"started  {task}/{variant} ({len(pending)} waiting); log {logs / f'{task}_{variant}.log'}", flush=True)
         time.sleep(2)
         for entry in list(running):

@@ -41,12 +41,14 @@ import torch
 import yaml
 
 from trifinger_mj.bench import choices
+from trifinger_mj.lifetime import child_env
 
 EVAL_EVERY, EVAL_EPISODES = 10_000, 20  # during training, on the evaluation seeds of the run's config
 HELD_OUT_SEED = 20_000  # the final evaluation's first seed: episodes no evaluation during training saw
-SHARED = ["torch_threads=1", "quiet=true", "save_replay=false", f"eval.every={EVAL_EVERY}",
+# Every run checkpoints its replay buffer: a stopped bench resumes its runs exactly, and check_options
+# reads what a rate run stored.
+SHARED = ["torch_threads=1", "quiet=true", "save_replay=true", f"eval.every={EVAL_EVERY}",
           f"eval.episodes={EVAL_EPISODES}"]
-# The rate runs keep their replay buffer, so that check_options can read what the run stored.
 RATE_SHARED = ["torch_threads=1", "quiet=true", "save_replay=true", "eval.every=0", "eval.episodes=1"]
 TASKS = {  # name: (overrides, thresholds on the evaluations' fractional success)
     "fixed": (["task=fixed_quick"], (0.5, 0.8, 0.9)),  # the default run's task
@@ -185,7 +187,7 @@ def run_all(jobs: list[tuple[str, Iterator[list[str]]]], parallel: int, logs: Pa
             return False
         log = logs / f"{name.replace('/', '_')}.log"
         with log.open("a") as f:
-            running.append((name, commands, subprocess.Popen(command, stdout=f, stderr=subprocess.STDOUT),
+            running.append((name, commands, subprocess.Popen(command, stdout=f, stderr=subprocess.STDOUT, env=child_env()),
                             time.monotonic()))
         print(f"started  {name} ({command[2]}; {len(pending)} waiting); log {log}", flush=True)
         return True
