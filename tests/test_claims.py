@@ -214,6 +214,20 @@ def test_the_margin_of_two_drops_is_relative_to_the_level_before_the_switch():
     assert claims.verdict("no_gain", result) == "agrees"
 
 
+def test_fine_tuned_seeds_are_paired_only_where_they_loaded_one_source_agent():
+    """Seed k of whole and of policy fine-tune one source agent, and are paired; where a source was trained
+    again between them (a fresh clone retrains sources) or a run did not record which, they are not."""
+    data = claims.Endpoints("goal", 1000.0, None)
+    for name, shift in (("whole", 0.0), ("policy", 0.05)):
+        data.values[name] = {seed: {"late": 0.1 * seed + shift} for seed in range(4)}
+        data.sources[name] = {seed: f"agent{seed}" for seed in range(4)}
+    assert claims.compare(data, "late", "policy", "whole", paired=True, relative_margin=0.2).comparison.test == "paired"
+    data.sources["policy"][2] = "agent2-trained-again"
+    assert claims.compare(data, "late", "policy", "whole", paired=True, relative_margin=0.2).comparison.test == "Welch"
+    data.sources["policy"][2] = None  # an export from before fingerprints were recorded
+    assert claims.compare(data, "late", "policy", "whole", paired=True, relative_margin=0.2).comparison.test == "Welch"
+
+
 def test_a_run_without_a_switch_has_no_drop():
     """A condition that never switched has no drop to judge; a drop of 0 would make "no drop" agree."""
     steps = np.arange(1, 101) * 100.0

@@ -228,6 +228,22 @@ def test_exports_count_as_done_only_as_planned(tmp_path):
     assert stale_exports(plan) == {}
 
 
+def test_a_source_trained_again_by_its_stop_rule_keeps_what_was_fine_tuned_from_it(tmp_path):
+    """A fresh clone trains its sources again (their replay buffers are not exported); under a stop rule
+    the new agent may stop at another length. What was fine-tuned from the earlier one stays a result."""
+    plan = build_plan(load_study(TINY), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    runs = {r.key: r for r in plan.runs}
+    source = runs["pretrain/fixed/seed=0"]
+    source.config["stop_at"] = 0.9  # as the small study's fixed-push pre-training
+    for run in plan.runs:
+        _export(plan, run)
+    _export(plan, runs["goal/whole/seed=0"], source_steps=source.total_steps // 2)  # an earlier draw's length
+    assert export_problem(plan, runs["goal/whole/seed=0"]) is None
+    plan.exports.clear()
+    _export(plan, runs["goal/whole/seed=0"], source_steps=source.total_steps + 100)  # past the source's budget
+    assert f"at most {source.total_steps:,}" in export_problem(plan, runs["goal/whole/seed=0"])
+
+
 @pytest.mark.parametrize("change, message", [
     ({"tasks": {"sizes": {}}}, "unknown task 'sizes'"),
     ({"conditions": {"scratch": {"overrides": ["+experiment=small/baseline"]},

@@ -19,7 +19,7 @@ from trifinger_mj.evaluation import EvalConfig
 from trifinger_mj.run_log import RunLog
 from trifinger_mj.config import TaskConfig, TrainConfig
 from trifinger_mj.training import EXIT_CODE_PREEMPTED, TrainingError, train
-from trifinger_mj.transfer import TransferConfig, apply_transfer
+from trifinger_mj.transfer import TransferConfig, actor_fingerprint, apply_transfer
 
 TINY_AGENT = SACConfig(hidden_sizes=(32, 32), batch_size=32, learning_starts=50, buffer_size=10_000, device="cpu")
 
@@ -207,7 +207,10 @@ def test_whole_and_policy_transfer(tmp_path):
     torch.manual_seed(123)
     policy = _agent_for(tiny_task("goal"))
     fresh_critic = [p.detach().clone() for p in policy.critic.parameters()]
-    apply_transfer(policy, TransferConfig("policy", str(tmp_path / "source" / "checkpoints" / "final.pt")))
+    policy_info = apply_transfer(policy, TransferConfig("policy", str(tmp_path / "source" / "checkpoints" / "final.pt")))
+    # which source agent each loaded: the same one, so their seeds pair; a fresh actor is another agent
+    assert policy_info["source_fingerprint"] == info["source_fingerprint"] == actor_fingerprint(source.actor)
+    assert actor_fingerprint(_agent_for(tiny_task("goal")).actor) != info["source_fingerprint"]
     for a, b in zip(policy.actor.parameters(), source.actor.parameters()):
         torch.testing.assert_close(a, b)
     for a, b in zip(policy.critic.parameters(), fresh_critic):

@@ -48,6 +48,11 @@ class Run:
         return int(self.summary.get("transfer", {}).get("source_env_steps", 0))
 
     @property
+    def source_fingerprint(self) -> str | None:
+        """Which source agent the run was fine-tuned from (transfer.actor_fingerprint); None if unrecorded."""
+        return self.summary.get("transfer", {}).get("source_fingerprint")
+
+    @property
     def switches(self) -> list[int]:
         return list(self.summary.get("stage_switches", []))
 

@@ -20,6 +20,7 @@ settings are the paper's SB3 pipeline: load the parts and learn on fresh data.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from collections.abc import Callable
 from pathlib import Path
@@ -152,7 +153,17 @@ def apply_transfer(agent: SAC, config: TransferConfig) -> dict:
         raise ValueError(f"transfer.source={config.source!r} does not fit this run ({config.mode} transfer): {err}") from err
     source_steps = int(loaded.counters.get("env_steps", 0))
     return {"mode": config.mode, "checkpoint": str(path.resolve()), "parts": list(loaded.parts),
-            "source_env_steps": source_steps}
+            "source_env_steps": source_steps, "source_fingerprint": actor_fingerprint(agent.actor)}
+
+
+def actor_fingerprint(actor: torch.nn.Module) -> str:
+    """A short hash of the actor's weights: which source agent a run loaded. Two fine-tuning runs with one
+    fingerprint share their source (their seeds are paired); a source trained again is another agent."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(actor.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()[:16]
 
 
 def source_actor(agent: SAC, checkpoint: str | Path) -> torch.nn.Module:

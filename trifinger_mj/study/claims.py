@@ -208,6 +208,7 @@ class Endpoints:
     values: dict[str, dict[int, dict[str, float]]] = field(default_factory=dict)  # condition -> seed -> endpoint
     reached: dict[str, dict[int, bool]] = field(default_factory=dict)  # condition -> seed -> reached the threshold
     switches: dict[str, dict[int, list[dict[str, float | None]]]] = field(default_factory=dict)  # per switch
+    sources: dict[str, dict[int, str | None]] = field(default_factory=dict)  # condition -> seed -> source agent
 
     def of(self, condition: str, endpoint: str) -> dict[int, float]:
         """{seed: value} of the seeds that have the endpoint."""
@@ -260,6 +261,8 @@ def task_endpoints(task: str, runs: dict[str, list[analyze.Run]], settings: dict
     for condition, group in runs.items():
         data.values[condition] = {r.seed: run_endpoints(r, settings, budget) for r in group}
         data.switches[condition] = {r.seed: switch_rows(r, settings) for r in group if r.switches}
+        data.sources[condition] = {r.seed: r.source_fingerprint for r in group if r.summary.get("transfer", {})
+                                   .get("mode", "none") != "none"}
     base_late = list(data.of(baseline, "late").values())
     if base_late:
         data.threshold = float(settings["ttt_of_baseline"]) * float(np.mean(base_late))
@@ -293,7 +296,7 @@ class Result:
 def compare(data: Endpoints, endpoint: str, a: str, b: str | None, paired: bool, relative_margin: float,
             seeds_before: dict[int, float] | None = None) -> Result | None:
     """The gain of a over b on `endpoint` (None where either has no values yet); paired over their common seeds
-    where `paired` and at least two seeds are common."""
+    where `paired`, at least two seeds are common and each common seed of both loaded one source agent."""
     va = data.of(a, endpoint)
     if b is None:  # the drop itself, against none
         if len(va) < 1:
@@ -305,7 +308,7 @@ def compare(data: Endpoints, endpoint: str, a: str, b: str | None, paired: bool,
     if not va or not vb:
         return None
     common = sorted(set(va) & set(vb))
-    if paired and len(common) >= 2:
+    if paired and len(common) >= 2 and same_sources(data, a, b, common):
         comparison = stats.paired([va[s] for s in common], [vb[s] for s in common])
     else:
         comparison = stats.welch(list(va.values()), list(vb.values()))
@@ -345,6 +348,16 @@ def verdict(kind: str, result: Result) -> str:
     if kind == "not_worse":
         return "agrees" if lo > -m else "disagrees" if hi < 0 else "inconclusive"
     raise ValueError(f"unknown claim kind {kind!r}; expected one of {sorted(RULES)}")
+
+
+def same_sources(data: Endpoints, a: str, b: str, seeds: list[int]) -> bool:
+    """Whether seed k of a and of b loaded the same source agent for each of `seeds` (true of conditions that
+    load none, as two curricula). A source trained again is another agent (a fresh clone retrains them), and
+    a seed whose run did not record its source's fingerprint cannot be paired."""
+    sa, sb = data.sources.get(a, {}), data.sources.get(b, {})
+    if not sa and not sb:
+        return True
+    return all(sa.get(s) is not None and sa.get(s) == sb.get(s) for s in seeds)
 
 
 def shares_seeds(conditions: dict[str, Any], a: str, b: str | None) -> bool:

@@ -337,7 +337,8 @@ def setup_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData],
         f"from seed {study.evaluation['seed']} (held out from the evaluations during training).",
         "- Statistics (trifinger_mj/stats.py): the gain of a over b (b minus a where lower is better) with a 95 % "
         "Welch t interval, or a paired t interval over common seeds where both conditions fine-tune from the "
-        "same source agents or are curricula sharing their first stage; p two-sided for no difference; "
+        "same source agent in every common seed (the fingerprint each run records; a source trained again is "
+        "another) or are curricula sharing their first stage; p two-sided for no difference; "
         "'detectable': the smallest true gain this design finds significant 80 % of the time at the spread "
         "observed (shown where the verdict is inconclusive). The margin m is "
         f"{s['relative_margin']:.0%} of b's mean (for a drop, of the level before the switch, b's where two "

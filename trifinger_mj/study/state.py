@@ -85,28 +85,31 @@ def _export_problem(plan: Plan, run: RunSpec) -> str | None:
 
 
 def _source_problem(plan: Plan, run: RunSpec, transfer: dict) -> str | None:
-    """Why a fine-tuning run's export was not fine-tuned from the source agent the plan names (its folder,
-    its length), or None. The source is the one trained in runs/, else the one exported as planned."""
+    """Why a fine-tuning run's export was not fine-tuned from a source agent of the kind the plan names (its
+    folder and settings, a length its budget and stop rule allow), or None.
+
+    Any agent the source's settings train counts, not only the one in runs/ or results/ today: a fresh
+    clone has the exported sources but not the replay buffers fine-tuning needs, so it trains them again,
+    and that is not bit-identical on another machine. Each fine-tuned seed is then one draw of (source,
+    fine-tuning); which source agent it loaded (summary.json's source_fingerprint) decides only whether two
+    conditions' seeds are paired (claims.compare)."""
     source = run.source
-    if run_done(source):
-        source_steps = trained_steps(source)
-    else:
+    if not run_done(source):
         problem = export_problem(plan, source)
         if problem is not None:
             other = problem.startswith("exported with other settings")
             return ("exported with other settings (from its source, " if other else
                     f"exported, but its source is not done ({source.key}: ") + problem + ")"
-        try:
-            source_steps = json.loads((plan.results_dir / source.export_key / "summary.json").read_text())["env_steps"]
-        except (OSError, ValueError, KeyError):
-            return f"exported, but its source {source.key} has no summary"
     checkpoint = Path(str(transfer.get("checkpoint", "")))  # <runs>/<source folder>/seed=K/checkpoints/final.pt
     folder = (checkpoint.parents[2].name, checkpoint.parents[1].name) if len(checkpoint.parts) >= 4 else None
     if folder is not None and folder != (source.run_dir.parent.name, source.run_dir.name):
         return f"exported with other settings (fine-tuned from {folder[0]}/{folder[1]}, not {source.key})"
-    if transfer.get("source_env_steps") != source_steps:
-        return (f"exported with other settings (fine-tuned from a source of {transfer.get('source_env_steps')} "
-                f"env steps; {source.key} has {source_steps:,})")
+    steps = transfer.get("source_env_steps")
+    by_rule = bool(source.config.get("stop_at"))  # a stop rule ends a source anywhere up to its budget
+    if not isinstance(steps, int) or steps > source.total_steps or (not by_rule and steps != source.total_steps):
+        allowed = f"at most {source.total_steps:,} (its stop rule)" if by_rule else f"{source.total_steps:,}"
+        return (f"exported with other settings (fine-tuned from a source of {steps} env steps; {source.key} "
+                f"trains {allowed})")
     return None
 
 
