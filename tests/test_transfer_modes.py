@@ -609,13 +609,13 @@ def test_a_run_whose_anchor_holds_the_temperature_learns_it_once_the_anchor_lets
     ("whole", dict(mode="whole", replay=True, critic_warmup=5000, critic_pretrain=0, actor_anchor=1.0,
                    anchor_steps=10000, anchor_final=0.1)),
     ("policy", dict(mode="policy", replay=True, temperature="source", critic_pretrain=20000, actor_anchor=1.0,
-                    anchor_steps=10000, anchor_final=0.1, anchor_fade_steps=90000, anchor_holds_temperature=True,
+                    anchor_steps=10000, anchor_final=0.1, anchor_fade_steps=90000, anchor_holds_temperature=False,
                     fresh_critic_layer_norm=True)),
     ("whole_paper", dict(mode="whole", replay=False, critic_warmup=0, actor_anchor=0.0)),
     ("policy_paper", dict(mode="policy", replay=False, critic_pretrain=0, actor_anchor=0.0, temperature=None)),
 ])
 def test_the_transfer_presets_are_the_measured_settings(preset, expected):
-    # docs/transfer.md: bench finetune's replay_warmup_anchor and policy_layer_norm_fade_hold, and the paper's pipeline.
+    # docs/transfer.md: bench finetune's replay_warmup_anchor and policy_layer_norm_fade, and the paper's pipeline.
     from test_train_cli import composed
     transfer = composed([f"transfer={preset}", "transfer.source=somewhere"]).transfer
     assert {k: getattr(transfer, k) for k in expected} == expected
