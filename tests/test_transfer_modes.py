@@ -265,6 +265,18 @@ def test_settings_saved_before_a_field_existed_count_as_its_default():
         "transfer.critic_warmup: 0 -> 5"]
 
 
+def test_the_anchor_schedule_is_a_change_only_where_there_is_an_anchor():
+    held = dict(mode="policy", source="s", anchor_steps=10000, anchor_final=0.1, anchor_fade_steps=90000,
+                anchor_holds_temperature=True)
+    learned = {**held, "anchor_holds_temperature": False}
+    unanchored = [config_to_dict(tiny_config(transfer=TransferConfig(actor_anchor=0.0, **kw))) for kw in (held, learned)]
+    assert changed_settings(*unanchored) == []  # without an anchor neither setting does anything
+    anchored = [config_to_dict(tiny_config(transfer=TransferConfig(actor_anchor=1.0, **kw))) for kw in (held, learned)]
+    assert changed_settings(*anchored) == ["transfer.anchor_holds_temperature: True -> False"]
+    assert changed_settings(unanchored[0], anchored[1]) == [
+        "transfer.actor_anchor: 0.0 -> 1.0", "transfer.anchor_holds_temperature: True -> False"]
+
+
 def test_bad_transfer_settings_name_the_value():
     with pytest.raises(ValueError, match="transfer.replay_fraction"):
         TransferConfig("whole", "s", replay=True, replay_fraction=1.5)

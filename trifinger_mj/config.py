@@ -156,18 +156,36 @@ RUNTIME_SETTINGS = ("total_steps", "stop_at", "stop_episodes", "stop_metric", "c
                     "torch_threads", "quiet", "agent.device", "transfer.zero_shot_episodes")
 
 
-def changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str = "",
-                     defaults: Mapping[str, Any] | None = None) -> list[str]:
-    """The settings that differ between a saved run config and the current one, run-time ones aside. A
-    setting absent from the saved config (it was saved by code that predates it) counts as its default."""
-    defaults = _setting_defaults() if defaults is None else defaults
+# The anchor's schedule and temperature rule act only through the anchor: with transfer.actor_anchor=0 there
+# is none (Training never sets it), so two configs that differ only in them train the same agent.
+ANCHOR_SETTINGS = ("transfer.anchor_steps", "transfer.anchor_final", "transfer.anchor_fade_steps",
+                   "transfer.anchor_holds_temperature")
+
+
+def changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:
+    """The settings that differ between a saved run config and the current one, run-time ones and those
+    without effect in both aside (ANCHOR_SETTINGS without an anchor). A setting absent from the saved config
+    (it was saved by code that predates it) counts as its default."""
+    defaults = _setting_defaults()
+    changed = _changed(saved, current, "", defaults)
+
+    def anchored(config: Mapping[str, Any]) -> bool:
+        return bool(config.get("transfer", {}).get("actor_anchor", defaults["transfer"]["actor_anchor"]))
+
+    if anchored(saved) or anchored(current):
+        return changed
+    return [c for c in changed if c.split(":")[0] not in ANCHOR_SETTINGS]
+
+
+def _changed(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str,
+             defaults: Mapping[str, Any]) -> list[str]:
     changed = []
     for key in sorted(saved.keys() | current.keys()):
         name = f"{prefix}{key}"
         a, b = saved.get(key, defaults.get(key)), current.get(key)
         if isinstance(a, Mapping) and isinstance(b, Mapping):
             nested = defaults.get(key)
-            changed += changed_settings(a, b, f"{name}.", nested if isinstance(nested, Mapping) else {})
+            changed += _changed(a, b, f"{name}.", nested if isinstance(nested, Mapping) else {})
         elif a != b and name not in RUNTIME_SETTINGS:
             changed.append(f"{name}: {a!r} -> {b!r}")
     return changed

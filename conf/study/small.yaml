@@ -83,12 +83,13 @@ conditions:
     overrides: [+experiment=small/baseline]
   # transfer=whole / policy bring the source's replay buffer and warm the critic up first (conf/transfer/,
   # docs/transfer.md); transfer=whole_paper / policy_paper are the paper's pipeline. Since 2026-12-20
-  # transfer=policy builds a layer-normalised fresh critic and its anchor lets go (fades out by about 105 k;
-  # the temperature held while it holds): exploratory at 150 k on one source (docs/transfer.md), adopted
-  # with a confirmatory test written before these runs: on random size, the study's 5 sources, the late
-  # endpoint of this policy condition against the held-floor one exported at a440aba (results/finetune/
-  # study_policy_floor), Welch's t, two-sided 5 % (not paired: the sources are retrained for them). Whole-model transfer keeps the held floor: its
-  # critic is the source's, trained without layer norm.
+  # transfer=policy builds a layer-normalised fresh critic and its anchor lets go (fades out by about 105 k).
+  # Since 2026-12-22 its temperature is learned throughout (anchor_holds_temperature=false; 3 seeds of
+  # bench finetune, docs/transfer.md), adopted with a confirmatory test written before these runs: on random
+  # size, the late endpoint of this policy condition against the held-temperature one exported at a6a332f
+  # (results/finetune/study_policy_fade_hold/size), Welch's t 5 vs 5, two-sided 5 %, reverted if lower. On
+  # random goal (no anchor) the temperature rule does nothing, so its exports stand (config.ANCHOR_SETTINGS).
+  # Whole-model transfer keeps the held floor: its critic is the source's, trained without layer norm.
   whole:                   # whole-model fine-tuning (Figs 5-7)
     overrides: [+experiment=small/finetune, transfer=whole]
     source: fixed
