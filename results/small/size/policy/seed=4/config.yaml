@@ -52,7 +52,7 @@ config:
     anchor_steps: 10000
     anchor_final: 0.1
     anchor_fade_steps: 90000
-    anchor_holds_temperature: true
+    anchor_holds_temperature: false
     fresh_critic_layer_norm: true
   agent:
     name: cpu_fast
