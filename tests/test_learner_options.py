@@ -518,3 +518,36 @@ def test_the_bench_stops_where_the_n_step_returns_did_not_reach_the_run(tmp_path
     fake_run(tmp_path / "three_step", episodes, [(250, 0.0)], n_step=3)
     assert "must build its ReplayBuffer with n_step=cfg.n_step" in learning.check_options(tmp_path / "one_step")
     assert learning.check_options(tmp_path / "three_step") is None
+
+
+def test_the_bench_exports_each_finished_run_and_a_fresh_clone_trains_only_the_rest(tmp_path):
+    import json
+    import shutil
+
+    from trifinger_mj.bench import learning
+
+    out, results = tmp_path / "runs", tmp_path / "results"
+    episodes = [(125 * k, 0.5 * k) for k in range(1, 81)]  # 10,000 env steps
+    fake_run(out / "goal" / "crossq" / "name" / "seed=0", episodes, [(5000, 0.35), (10000, 0.55)], final=0.6)
+    fake_run(out / "goal" / "crossq" / "name" / "seed=1", episodes, [(5000, 0.2), (10000, 0.4)])  # not evaluated
+    budget = {"crossq": {"rate": 250.0, "minutes": 1.0, "total_steps": 10000}}
+    (results).mkdir()
+    (results / "budgets.json").write_text(json.dumps(budget))
+
+    def commands(seed):
+        return list(learning.run_commands(out, results, "goal", "crossq", seed, 10000, 100))
+
+    assert commands(0) == []  # trained and evaluated: exported, nothing to run
+    assert [c[2] for c in commands(1)] == ["trifinger_mj.evaluate"]  # trained, not evaluated: not exported
+    record = learning.read_record(results / "runs" / "goal" / "crossq" / "seed=0")
+    assert record["reached"] == {0.3: (5000, 1 / 3), 0.5: (10000, 2 / 3)}  # 250 env steps/s and record["final"] == 0.6
+
+    shutil.rmtree(out)  # a fresh clone: only the results folder
+    assert commands(0) == []
+    assert [c[2] for c in commands(1)] == ["trifinger_mj.train"]
+    assert learning.exported_record(results, "goal", "crossq", 0, 20000, 100) is None  # a longer budget: train again
+    assert learning.main(["--report-only", "--variants", "n_step3", "--tasks", "fixed", "--seeds", "2",
+                          "--out", str(out), "--results", str(results)]) == 0
+    table = (results / "table.md").read_text()
+    assert "**goal**" in table and "| crossq | 1 |" in table and "0.600 +- 0.000 (1 seeds)" in table
+    assert "**fixed**" not in table  # nothing of it was run

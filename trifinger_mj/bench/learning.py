@@ -15,9 +15,12 @@ lets each run's learning rate fall over its whole run, as cpu_fast's schedule is
 every 10 k steps on 20 episodes and at the end on --final-episodes held-out episodes
 (`python -m trifinger_mj.evaluate RUN --episodes 100 --splits in --seed 20000`). Rerunning the command
 resumes: finished runs are skipped, stopped ones resume from their checkpoints (Ctrl-C or a SIGTERM stops
-the runs at their next episode's end). Reported per task and variant: env steps/s, the wall time and env
-steps until an evaluation first reached each threshold (median over seeds), and the final evaluation; as
-markdown tables (printed and results/learning/table.md) and CSVs (runs.csv, summary.csv).
+the runs at their next episode's end). Each finished and evaluated run is exported at once into
+results/learning/runs/TASK/VARIANT/seed=N/ (its measures in measured.json, its config and evaluations) and
+the budgets into results/learning/budgets.json, so a rerun on a fresh clone, without runs/, trains only what
+was not exported. Reported per task and variant, for every run the results folder holds: env steps/s, the
+wall time and env steps until an evaluation first reached each threshold (median over seeds), and the final
+evaluation; as markdown tables (printed and results/learning/table.md) and CSVs (runs.csv, summary.csv).
 
 The rate runs also check that the n-step returns reached the run: an n-step run whose replay buffer holds
 one-step returns stops the command (the training loop must pass agent.n_step and agent.gamma to its
@@ -117,14 +120,23 @@ def check_options(run: Path) -> str | None:
     return None
 
 
-def budgets(out: Path, variants: Sequence[str], minutes: float, rate_steps: int, jobs: int) -> dict[str, dict]:
-    """Each variant's measured rate and step budget, measured once and kept in out/budgets.json."""
-    path = out / "budgets.json"
-    known = json.loads(path.read_text()) if path.exists() else {}
+def known_budgets(out: Path, results: Path) -> dict[str, dict]:
+    """The budgets measured so far: those exported into the results folder, then any only in out/."""
+    known = {}
+    for path in (out / "budgets.json", results / "budgets.json"):
+        if path.exists():
+            known |= json.loads(path.read_text())
+    return known
+
+
+def budgets(out: Path, results: Path, variants: Sequence[str], minutes: float, rate_steps: int,
+            jobs: int) -> dict[str, dict]:
+    """Each variant's measured rate and step budget, measured once and kept in out/ and results/budgets.json."""
+    known = known_budgets(out, results)
     clash = [v for v in variants if v in known and known[v]["minutes"] != minutes]
     if clash:
-        raise ValueError(f"{path} budgets {clash} for {known[clash[0]]['minutes']} minutes, not {minutes}: "
-                         "rerun with that --minutes or choose another --out")
+        raise ValueError(f"{results / 'budgets.json'} budgets {clash} for {known[clash[0]]['minutes']} minutes, "
+                         f"not {minutes}: rerun with that --minutes or choose another --out and --results")
     todo = [v for v in variants if v not in known]
     run_all([(f"rate/{v}", iter([rate_command(out, v, rate_steps)])) for v in todo], jobs, out / "logs")
     problems = []
@@ -138,8 +150,9 @@ def budgets(out: Path, variants: Sequence[str], minutes: float, rate_steps: int,
             continue
         rate = learning_rate_of(run)
         known[v] = {"rate": rate, "minutes": minutes, "total_steps": max(1000, int(rate * minutes * 60) // 1000 * 1000)}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(known, indent=2))
+    for folder in (out, results):
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "budgets.json").write_text(json.dumps(known, indent=2, sort_keys=True) + "\n")
     if problems:
         raise RuntimeError("\n".join(problems))
     return {v: known[v] for v in variants}
@@ -162,9 +175,13 @@ def evaluated(run: Path, episodes: int) -> bool:
     return meta["episodes"] == episodes and meta["seed"] == HELD_OUT_SEED
 
 
-def run_commands(out: Path, task: str, variant: str, seed: int, total_steps: int, episodes: int) -> Iterator[list[str]]:
-    """A run's commands still to do, in order: train (or resume) it, then its final evaluation. Lazy: the
-    evaluation is looked for once the training has finished."""
+def run_commands(out: Path, results: Path, task: str, variant: str, seed: int, total_steps: int,
+                 episodes: int) -> Iterator[list[str]]:
+    """A run's commands still to do, in order: train (or resume) it, then its final evaluation; then it is
+    exported. Nothing where the results folder holds it already. Lazy: each step is looked for once the one
+    before it has finished."""
+    if exported_record(results, task, variant, seed, total_steps, episodes) is not None:
+        return
     out_dir = out / task / variant
     if not trained(run_folder(out_dir, seed), total_steps):
         yield train_command([*TASKS[task][0], *VARIANTS[variant][1]], out_dir, total_steps, seed)
@@ -172,6 +189,8 @@ def run_commands(out: Path, task: str, variant: str, seed: int, total_steps: int
     if run is not None and not evaluated(run, episodes):
         yield [sys.executable, "-m", "trifinger_mj.evaluate", str(run), "--episodes", str(episodes), "--splits", "in",
                "--seed", str(HELD_OUT_SEED)]
+    if run is not None and trained(run, total_steps) and evaluated(run, episodes):
+        export_run(run, results, task, variant, seed, episodes)
 
 
 def run_all(jobs: list[tuple[str, Iterator[list[str]]]], parallel: int, logs: Path) -> None:
@@ -223,6 +242,51 @@ def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt  # a SIGTERM stops the runs as Ctrl-C does
 
 
+# --- exporting --------------------------------------------------------------------------------------
+
+
+def relative(run: Path) -> str:
+    """A run's folder as exported: relative to the working directory, so no machine's paths are kept."""
+    try:
+        return run.resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return "/".join(run.parts[-4:])  # task/variant/run name/seed=N under --out
+
+
+def record_folder(results: Path, task: str, variant: str, seed: int) -> Path:
+    return results / "runs" / task / variant / f"seed={seed}"
+
+
+def export_run(run: Path, results: Path, task: str, variant: str, seed: int, episodes: int) -> Path:
+    """Write a finished, evaluated run's measures (measured.json), config and evaluations into the results
+    folder: the small files its rows of the tables are built from, which outlive runs/."""
+    folder = record_folder(results, task, variant, seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    record = {"task": task, "variant": variant, "seed": seed, "run": relative(run),
+              **measure_run(run, TASKS[task][1], episodes)}
+    record["reached"] = {str(t): list(r) for t, r in record["reached"].items()}
+    for name in ("config.yaml", "evaluations.csv"):
+        (folder / name).write_bytes((run / name).read_bytes())
+    (folder / "measured.json").write_text(json.dumps(record, indent=2) + "\n")
+    return folder
+
+
+def read_record(folder: Path) -> dict:
+    record = json.loads((folder / "measured.json").read_text())
+    record["reached"] = {float(t): tuple(r) for t, r in record["reached"].items()}
+    return record
+
+
+def exported_record(results: Path, task: str, variant: str, seed: int, total_steps: int, episodes: int) -> dict | None:
+    """The exported measures of a run trained to `total_steps` and evaluated on `episodes` episodes, or None."""
+    folder = record_folder(results, task, variant, seed)
+    if not (folder / "measured.json").exists():
+        return None
+    record = read_record(folder)
+    done = record["env_steps"] >= total_steps and record["final_episodes"] == episodes
+    return record if done else None
+
+
 # --- measuring --------------------------------------------------------------------------------------
 
 
@@ -247,17 +311,32 @@ def measure_run(run: Path, thresholds: Sequence[float], episodes: int) -> dict:
     final = json.loads((run / "eval" / "results.json").read_text())["splits"]["in"] if evaluated(run, episodes) else {}
     return {"env_steps": summary["env_steps"], "wall_minutes": summary["wall_time_s"] / 60,
             "steps_per_s": summary["env_steps"] / summary["wall_time_s"], "reached": reached,
-            "final": final.get("fractional_success_mean"), "final_success": final.get("success_mean")}
+            "final": final.get("fractional_success_mean"), "final_success": final.get("success_mean"),
+            "final_episodes": episodes if final else None}
 
 
-def measure(out: Path, task: str, variant: str, seeds: int, total_steps: int, episodes: int) -> list[dict]:
+def measure(out: Path, results: Path, task: str, variant: str, seeds: int, total_steps: int,
+            episodes: int) -> list[dict]:
+    """The finished runs of a task and variant: exported ones from the results folder, the rest (trained,
+    perhaps not yet evaluated) from out/."""
     runs = []
     for seed in range(seeds):
+        record = exported_record(results, task, variant, seed, total_steps, episodes)
         run = run_folder(out / task / variant, seed)
-        if trained(run, total_steps):
-            runs.append({"task": task, "variant": variant, "seed": seed, "run": str(run),
+        if record is not None:
+            runs.append(record)
+        elif trained(run, total_steps):
+            runs.append({"task": task, "variant": variant, "seed": seed, "run": relative(run),
                          **measure_run(run, TASKS[task][1], episodes)})
     return runs
+
+
+def reported(results: Path, asked: Sequence[str], known: Sequence[str], level: int) -> list[str]:
+    """The tasks (level 0) or variants (level 1) to tabulate: those asked for and those the results folder
+    holds runs of, in the order of `known`."""
+    folder = results / "runs"
+    held = {p.parts[len(folder.parts) + level] for p in folder.glob("*/*/seed=*")} if folder.exists() else set()
+    return [k for k in known if k in asked or k in held]
 
 
 def median_time(runs: list[dict], threshold: float) -> tuple[float, float, int]:
@@ -356,30 +435,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--minutes must be positive")
 
     if args.report_only:
-        path = args.out / "budgets.json"
-        plan = json.loads(path.read_text()) if path.exists() else {}
-        variants = [v for v in variants if v in plan]
+        plan = known_budgets(args.out, args.results)
     else:
         runs = len(tasks) * len(variants) * args.seeds
         print(f"{runs} runs of {args.minutes:g} min, {args.jobs} at a time: about "
               f"{runs * args.minutes / args.jobs / 60:.1f} h of training, after the rate runs", flush=True)
         try:
-            plan = budgets(args.out, variants, args.minutes, args.rate_steps, args.jobs)
+            plan = budgets(args.out, args.results, variants, args.minutes, args.rate_steps, args.jobs)
             print("budgets: " + ", ".join(f"{v} {plan[v]['total_steps'] / 1000:.0f} k env steps "
                                           f"({plan[v]['rate']:.0f} steps/s)" for v in variants), flush=True)
-            jobs = [(f"{t}/{v}/seed={s}", run_commands(args.out, t, v, s, plan[v]["total_steps"], args.final_episodes))
+            jobs = [(f"{t}/{v}/seed={s}", run_commands(args.out, args.results, t, v, s, plan[v]["total_steps"],
+                                                        args.final_episodes))
                     for s in range(args.seeds) for t in tasks for v in variants]
             run_all(jobs, args.jobs, args.out / "logs")
+            plan = known_budgets(args.out, args.results)
         except (ValueError, RuntimeError) as err:
             print(f"bench learning: {err}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:
             return 143
     every_run, summary, tables = [], [], []
-    for task in tasks:
+    for task in reported(args.results, tasks, list(TASKS), 0):
         rows = []
-        for variant in variants:
-            runs = measure(args.out, task, variant, args.seeds, plan[variant]["total_steps"], args.final_episodes)
+        for variant in [v for v in reported(args.results, variants, list(VARIANTS), 1) if v in plan]:
+            runs = measure(args.out, args.results, task, variant, args.seeds, plan[variant]["total_steps"],
+                           args.final_episodes)
             if runs:
                 every_run += runs
                 rows += summarize(task, variant, runs, plan[variant])
