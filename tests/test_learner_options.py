@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -551,3 +552,31 @@ def test_the_bench_exports_each_finished_run_and_a_fresh_clone_trains_only_the_r
     table = (results / "table.md").read_text()
     assert "**goal**" in table and "| crossq | 1 |" in table and "0.600 +- 0.000 (1 seeds)" in table
     assert "**fixed**" not in table  # nothing of it was run
+
+
+def test_variants_added_later_are_budgeted_beside_a_reference_measured_again(tmp_path, monkeypatch):
+    import json
+
+    from trifinger_mj.bench import learning
+
+    def fake_rate_runs(jobs, parallel, logs):  # each rate run at 400 env steps/s, CrossQ's at 200
+        for _, commands in jobs:
+            command = next(commands)
+            out_dir = Path(next(c for c in command if c.startswith("out_dir="))[len("out_dir="):])
+            step_s = 1 / 200 if "agent.crossq=true" in command else 1 / 400
+            fake_run(out_dir / "name" / "seed=0", [(125 * k, 125 * k * step_s) for k in range(1, 9)], [(1000, 0.0)],
+                     n_step=3)
+
+    monkeypatch.setattr(learning, "run_all", fake_rate_runs)
+    out, results = tmp_path / "runs", tmp_path / "results"
+    results.mkdir()
+    (results / "budgets.json").write_text(json.dumps({"n_step3": {"rate": 500.0, "minutes": 1.0, "total_steps": 30000}}))
+    plan = learning.budgets(out, results, ["n_step3", "crossq"], 1.0, 1000, 2)
+    # n_step3 ran at 500/s then and 400/s beside CrossQ now: CrossQ's 200/s is 250/s on that day's machine.
+    assert plan["crossq"]["rate"] == pytest.approx(250.0) and plan["crossq"]["total_steps"] == 15000
+    assert plan["crossq"]["reference"] == "n_step3" and plan["crossq"]["measured_rate"] == pytest.approx(200.0)
+    assert plan["n_step3"] == {"rate": 500.0, "minutes": 1.0, "total_steps": 30000}  # kept as measured then
+    assert json.loads((results / "budgets.json").read_text())["crossq"]["total_steps"] == 15000
+    assert (out / "rates" / "n_step3-beside-crossq").is_dir()
+    with pytest.raises(ValueError, match="for 1.0 minutes, not 2.0"):
+        learning.budgets(out, results, ["crossq"], 2.0, 1000, 2)

@@ -94,8 +94,8 @@ def run_folder(out_dir: Path, seed: int) -> Path | None:
     return found[0] if found else None
 
 
-def rate_command(out: Path, variant: str, steps: int) -> list[str]:
-    return train_command([*TASKS["fixed"][0], *VARIANTS[variant][1]], out / "rates" / variant, steps, 0, RATE_SHARED)
+def rate_command(folder: Path, variant: str, steps: int) -> list[str]:
+    return train_command([*TASKS["fixed"][0], *VARIANTS[variant][1]], folder, steps, 0, RATE_SHARED)
 
 
 def learning_rate_of(run: Path) -> float:
@@ -129,32 +129,51 @@ def known_budgets(out: Path, results: Path) -> dict[str, dict]:
     return known
 
 
+def step_budget(rate: float, minutes: float) -> int:
+    return max(1000, int(rate * minutes * 60) // 1000 * 1000)
+
+
 def budgets(out: Path, results: Path, variants: Sequence[str], minutes: float, rate_steps: int,
             jobs: int) -> dict[str, dict]:
-    """Each variant's measured rate and step budget, measured once and kept in out/ and results/budgets.json."""
+    """Each variant's rate and step budget, measured once and kept in out/ and results/budgets.json.
+
+    Variants added to budgets measured earlier (another day, perhaps a faster or busier machine) are
+    measured beside a new rate run of a variant budgeted then, the reference, and their rates scaled by the
+    reference's rate then over its rate now: every budget stays the same wall time on one machine."""
     known = known_budgets(out, results)
     clash = [v for v in variants if v in known and known[v]["minutes"] != minutes]
     if clash:
         raise ValueError(f"{results / 'budgets.json'} budgets {clash} for {known[clash[0]]['minutes']} minutes, "
                          f"not {minutes}: rerun with that --minutes or choose another --out and --results")
     todo = [v for v in variants if v not in known]
-    run_all([(f"rate/{v}", iter([rate_command(out, v, rate_steps)])) for v in todo], jobs, out / "logs")
-    problems = []
-    for v in todo:
-        run = run_folder(out / "rates" / v, 0)
+    if not todo:
+        return {v: known[v] for v in variants}
+    folders = {v: out / "rates" / v for v in todo}
+    reference = next((v for v in ("n_step3", *VARIANTS) if v in known), None)
+    if reference is not None:  # its own folder per set of variants it is measured beside
+        folders[reference] = out / "rates" / f"{reference}-beside-{'+'.join(todo)}"
+    run_all([(f"rate/{folder.name}", iter([rate_command(folder, v, rate_steps)])) for v, folder in folders.items()],
+            jobs, out / "logs")
+    rates, problems = {}, []
+    for v, folder in folders.items():
+        run = run_folder(folder, 0)
         if run is None or not (run / "summary.json").exists():
-            raise RuntimeError(f"the rate run of {v} did not finish; see {out / 'logs' / f'rate_{v}.log'}")
+            raise RuntimeError(f"the rate run of {v} did not finish; see {out / 'logs' / f'rate_{folder.name}.log'}")
         problem = check_options(run)
         if problem:
             problems.append(problem)
-            continue
-        rate = learning_rate_of(run)
-        known[v] = {"rate": rate, "minutes": minutes, "total_steps": max(1000, int(rate * minutes * 60) // 1000 * 1000)}
+        else:
+            rates[v] = learning_rate_of(run)
+    if problems:
+        raise RuntimeError("\n".join(problems))
+    scale = 1.0 if reference is None else known[reference]["rate"] / rates[reference]
+    for v in todo:
+        known[v] = {"rate": rates[v] * scale, "minutes": minutes, "total_steps": step_budget(rates[v] * scale, minutes)}
+        if reference is not None:
+            known[v] |= {"measured_rate": rates[v], "reference": reference, "reference_rate_now": rates[reference]}
     for folder in (out, results):
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "budgets.json").write_text(json.dumps(known, indent=2, sort_keys=True) + "\n")
-    if problems:
-        raise RuntimeError("\n".join(problems))
     return {v: known[v] for v in variants}
 
 
