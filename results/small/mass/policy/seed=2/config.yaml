@@ -2,9 +2,26 @@ run:
   key: mass/policy/seed=2
   command: python -m trifinger_mj.train task.env.max_target_step=0.03 agent.lr=0.001
     agent.lr_final=0.0001 eval.every=10000 eval.episodes=10 torch_threads=1 save_replay=True
-    task=mass +experiment=small/finetune transfer=policy total_steps=150000 'transfer.source="runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=${seed}"'
-    population=3 seed=0 out_dir=runs/study/small
-  overrides: null
+    transfer.zero_shot_episodes=100 task=mass +experiment=small/finetune transfer=policy
+    total_steps=150000 'transfer.source="runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=${seed}"'
+    population=5 seed=0 out_dir=runs/study/small
+  overrides:
+  - task.env.max_target_step=0.03
+  - agent.lr=0.001
+  - agent.lr_final=0.0001
+  - eval.every=10000
+  - eval.episodes=10
+  - torch_threads=1
+  - save_replay=True
+  - transfer.zero_shot_episodes=100
+  - task=mass
+  - +experiment=small/finetune
+  - transfer=policy
+  - total_steps=150000
+  - transfer.source="runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=${seed}"
+  - population=3
+  - seed=2
+  - out_dir=runs/study/small
 config:
   eval:
     every: 10000
@@ -40,6 +57,19 @@ config:
     mode: policy
     source: runs/study/small/+experiment=small_pretrain_fixed,agent.lr=0.001,agent.lr_final=0.0001,eval.episodes=10,eval.every=10000,task.env.max_target_step=0.03/seed=2
     warmup_with_policy: true
+    optimizer: false
+    temperature: source
+    critic_warmup: 0
+    critic_pretrain: 20000
+    replay: true
+    replay_fraction: 0.5
+    zero_shot_episodes: 100
+    actor_anchor: 1.0
+    anchor_steps: 10000
+    anchor_final: 0.1
+    anchor_fade_steps: 90000
+    anchor_holds_temperature: false
+    fresh_critic_layer_norm: true
   agent:
     name: cpu_fast
     gamma: 0.99
@@ -59,11 +89,19 @@ config:
     timeout_as_terminal: false
     device: auto
     cuda_graph: false
+    n_step: 3
+    critic_layer_norm: true
+    crossq: false
+    policy_delay: 1
+    adam_beta1: 0.9
   seed: 2
   total_steps: 150000
   checkpoint_every: 25000
   log_every: 1000
   save_replay: true
+  stop_at: null
+  stop_episodes: 100
+  stop_metric: fractional_success_mean
   torch_threads: 1
   quiet: false
   population: 3

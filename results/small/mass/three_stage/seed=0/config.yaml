@@ -2,8 +2,8 @@ run:
   key: mass/three_stage/seed=0
   command: python -m trifinger_mj.train task.env.max_target_step=0.03 agent.lr=0.001
     agent.lr_final=0.0001 eval.every=10000 eval.episodes=10 torch_threads=1 save_replay=True
-    task=mass +experiment=small/curriculum curriculum=three_stage total_steps=150000
-    'curriculum.switch_at=[19500,60000]' population=3 seed=0 out_dir=runs/study/small
+    transfer.zero_shot_episodes=100 task=mass +experiment=small/curriculum curriculum=three_stage
+    total_steps=150000 'curriculum.switch_at=[19500,60000]' population=5 seed=0 out_dir=runs/study/small
   overrides:
   - task.env.max_target_step=0.03
   - agent.lr=0.001
@@ -12,12 +12,13 @@ run:
   - eval.episodes=10
   - torch_threads=1
   - save_replay=True
+  - transfer.zero_shot_episodes=100
   - task=mass
   - +experiment=small/curriculum
   - curriculum=three_stage
   - total_steps=150000
   - curriculum.switch_at=[19500,60000]
-  - population=3
+  - population=5
   - seed=0
   - out_dir=runs/study/small
 config:
@@ -59,6 +60,19 @@ config:
     mode: none
     source: null
     warmup_with_policy: true
+    optimizer: false
+    temperature: null
+    critic_warmup: 0
+    critic_pretrain: 0
+    replay: false
+    replay_fraction: 0.5
+    zero_shot_episodes: 100
+    actor_anchor: 0.0
+    anchor_steps: 0
+    anchor_final: 0.0
+    anchor_fade_steps: 0
+    anchor_holds_temperature: false
+    fresh_critic_layer_norm: false
   agent:
     name: cpu_fast
     gamma: 0.99
@@ -78,12 +92,20 @@ config:
     timeout_as_terminal: false
     device: auto
     cuda_graph: false
+    n_step: 3
+    critic_layer_norm: false
+    crossq: false
+    policy_delay: 1
+    adam_beta1: 0.9
   seed: 0
   total_steps: 150000
   checkpoint_every: 25000
   log_every: 1000
   save_replay: true
+  stop_at: null
+  stop_episodes: 100
+  stop_metric: fractional_success_mean
   torch_threads: 1
   quiet: false
-  population: 3
+  population: 5
   out_dir: runs/study/small

@@ -4,7 +4,21 @@ run:
     agent.lr_final=0.0001 eval.every=10000 eval.episodes=10 torch_threads=1 save_replay=True
     transfer.zero_shot_episodes=100 +experiment=small/pretrain_fixed stop_at=0.9 total_steps=600000
     population=5 seed=0 out_dir=runs/study/small
-  overrides: null
+  overrides:
+  - task.env.max_target_step=0.03
+  - agent.lr=0.001
+  - agent.lr_final=0.0001
+  - eval.every=10000
+  - eval.episodes=10
+  - torch_threads=1
+  - save_replay=True
+  - transfer.zero_shot_episodes=100
+  - +experiment=small/pretrain_fixed
+  - stop_at=0.9
+  - total_steps=600000
+  - population=3
+  - seed=2
+  - out_dir=runs/study/small
 config:
   eval:
     every: 10000
@@ -87,5 +101,5 @@ config:
   stop_metric: fractional_success_mean
   torch_threads: 1
   quiet: false
-  population: 5
+  population: 3
   out_dir: runs/study/small

@@ -87,5 +87,5 @@ config:
   stop_metric: fractional_success_mean
   torch_threads: 1
   quiet: false
-  population: 5
+  population: 3
   out_dir: runs/study/small
