@@ -51,8 +51,9 @@ config:
     actor_anchor: 0
     anchor_steps: 10000
     anchor_final: 0.1
-    anchor_fade_steps: 0
+    anchor_fade_steps: 90000
     anchor_holds_temperature: false
+    fresh_critic_layer_norm: true
   agent:
     name: cpu_fast
     gamma: 0.99
@@ -73,7 +74,7 @@ config:
     device: auto
     cuda_graph: false
     n_step: 3
-    critic_layer_norm: false
+    critic_layer_norm: true
     crossq: false
     policy_delay: 1
     adam_beta1: 0.9
