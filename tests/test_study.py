@@ -306,6 +306,9 @@ def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
     # the sources' lengths and evaluations, and the zero-shot level of each transferred seed
     assert "| fixed | 0 | 200 | at its budget | " in report and "| fixed | 1 | 200 | at its budget | " in report
     assert "| 2 | whole | 2 | " in report
+    # what fine-tuning brought besides the loaded parts, so that a gain over scratch can be read
+    assert "- Fine-tuning, as run: whole (task 2): loads the source's actor, critic, critic_target, log_alpha" in report
+    assert "scratch (task 2)" not in report.split("- Learning from scratch")[0].split("## Set-up")[1]
     # the order: pre-training sweep, then the target sweeps, then evaluations
     starts = [line for line in out.splitlines() if " start " in line and "analyze" not in line]
     assert "pretrain/fixed" in starts[0] and all("evaluate" in s for s in starts[-6:])

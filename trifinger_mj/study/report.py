@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from trifinger_mj import analyze, stats
 from trifinger_mj.study import claims
@@ -288,6 +289,47 @@ def ranking_lines(tasks: dict[str, TaskData]) -> list[str]:
             "the interval lies above 0):", "", "| task | conditions | rho [95 % CI] | verdict |", "|---|---|---|---|", *rows]
 
 
+def transfer_text(run: analyze.Run) -> str | None:
+    """What a fine-tuned run loaded and how it trained, from its exported config and summary; None for a run
+    that loaded nothing."""
+    loaded = run.summary.get("transfer")
+    config = run.path / "config.yaml"
+    if not loaded or not loaded.get("parts") or not config.exists():
+        return None
+    t = yaml.safe_load(config.read_text())["config"]["transfer"]
+    bits = ["loads the source's " + ", ".join(loaded["parts"])]
+    if t.get("replay"):
+        bits.append(f"its replay buffer, {t.get('replay_fraction', 0.5):.0%} of every batch")
+    if t.get("fresh_critic_layer_norm") and "critic" not in loaded.get("parts", []):
+        bits.append("a fresh layer-normalised critic")
+    if t.get("critic_pretrain"):
+        bits.append(f"{t['critic_pretrain']:,} critic-only updates before the first regular one")
+    if t.get("critic_warmup"):
+        bits.append(f"the actor frozen for the first {t['critic_warmup']:,} env steps of updates")
+    if t.get("actor_anchor"):
+        fade = t.get("anchor_fade_steps", 0)  # 0 (or a config from before the setting): held at anchor_final
+        bits.append(f"a KL anchor to the loaded actor ({t['actor_anchor']:g} x mean|Q|, to {t['anchor_final']:g} "
+                    f"over {t['anchor_steps']:,} env steps, then " + (f"to 0 over {fade:,})" if fade else "held there)"))
+    return "; ".join(bits)
+
+
+def transfer_lines(tasks: dict[str, TaskData]) -> list[str]:
+    """One line per way of fine-tuning, with the conditions that used it: a fine-tuning condition's gain over
+    learning from scratch is all of it together, which a reader must know to read the transfer claims."""
+    ways: dict[str, list[str]] = {}
+    for task, data in tasks.items():
+        for condition, runs in data.runs.items():
+            text = transfer_text(runs[0])
+            if text is not None:
+                ways.setdefault(text, []).append(f"{condition} (task {TASK_NUMBERS[task]})")
+    if not ways:
+        return []
+    return [f"- Fine-tuning, as run: {', '.join(conditions)}: {text}." for text, conditions in ways.items()] + [
+        "- Learning from scratch and the curricula start with none of this (a fresh critic without layer norm, an "
+        "empty buffer): a fine-tuning condition's gain over them is the loaded parts, the source's data and these "
+        "settings together, not the transferred policy alone."]
+
+
 def setup_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData],
                 pretrain: dict[str, list[analyze.Run]]) -> list[str]:
     s = study.report
@@ -309,6 +351,7 @@ def setup_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData],
               if study.source_seed == "same" else
               f"every seed of a fine-tuning condition starts from pre-training seed {study.source_seed}")
     lines.append(f"- Sources: {source}.")
+    lines += transfer_lines(tasks)
     for task, spec in study.tasks.items():
         threshold = tasks[task].endpoints.threshold
         rule = ("not set: the baseline has not run yet" if threshold is None else
