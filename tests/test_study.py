@@ -309,6 +309,15 @@ def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
     # what fine-tuning brought besides the loaded parts, so that a gain over scratch can be read
     assert "- Fine-tuning, as run: whole (task 2): loads the source's actor, critic, critic_target, log_alpha" in report
     assert "scratch (task 2)" not in report.split("- Learning from scratch")[0].split("## Set-up")[1]
+    # each fine-tuned seed against its own start: final in-distribution evaluation minus zero-shot
+    gains = []
+    for seed in (0, 1):
+        exported = root / "results" / "goal" / "whole" / f"seed={seed}"
+        zero_shot = json.loads((exported / "summary.json").read_text())["transfer"]["zero_shot"]
+        final = json.loads((exported / "eval" / "results.json").read_text())["splits"]["in"]
+        gains.append(final["fractional_success_mean"] - zero_shot["fractional_success_mean"])
+    kept = report.split("Fine-tuning against its own start")[1].split("## ")[0]
+    assert f"| 2 | whole | 2 | {sum(gains) / 2:+.3f} [" in kept
     # the order: pre-training sweep, then the target sweeps, then evaluations
     starts = [line for line in out.splitlines() if " start " in line and "analyze" not in line]
     assert "pretrain/fixed" in starts[0] and all("evaluate" in s for s in starts[-6:])

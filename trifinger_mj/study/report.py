@@ -418,7 +418,31 @@ def sources_lines(study: Study, tasks: dict[str, TaskData], pretrain: dict[str, 
         lines += ["", "Zero-shot (the jump-start endpoint): each agent on its target task before any update, the "
                   "deterministic policy, mean over seeds [95 % t interval] (each seed's):", "",
                   "| task | condition | seeds | zero-shot fractional success |", "|---|---|---|---|", *rows]
-    return lines
+    return lines + kept_lines(tasks)
+
+
+def kept_lines(tasks: dict[str, TaskData]) -> list[str]:
+    """Does fine-tuning keep and build on what it loaded? Each fine-tuned seed's final in-distribution
+    evaluation minus its own zero-shot level: the deterministic policy on episodes of the target task before
+    and after its updates."""
+    rows = []
+    for task, data in tasks.items():
+        for condition, seeds in data.endpoints.sources.items():
+            values = data.endpoints.values[condition]
+            gains = [values[s]["in"] - values[s]["jump"] for s in sorted(seeds)
+                     if not math.isnan(values[s].get("in", math.nan)) and not math.isnan(values[s].get("jump", math.nan))]
+            if len(gains) < 2:
+                continue
+            result = stats.one_sample(gains)
+            rows.append(f"| {TASK_NUMBERS[task]} | {condition} | {len(gains)} | {result.effect:+.3f} "
+                        f"[{result.low:+.3f}, {result.high:+.3f}] | {_p(result.p)} |")
+    if not rows:
+        return []
+    return ["", "Fine-tuning against its own start: each fine-tuned seed's final in-distribution evaluation minus "
+            "its zero-shot level (the same agent measured alike before and after its updates: the deterministic policy "
+            "on other episodes of the same distribution), mean over seeds "
+            "[95 % t interval], one-sample t:", "",
+            "| task | condition | seeds | evaluation - zero-shot | p |", "|---|---|---|---|---|", *rows]
 
 
 def _rel(path: Path) -> str:
