@@ -352,9 +352,8 @@ def measure(out: Path, results: Path, task: str, variant: str, seeds: int, total
 
 def reported(results: Path, asked: Sequence[str], known: Sequence[str], level: int) -> list[str]:
     """The tasks (level 0) or variants (level 1) to tabulate: those asked for and those the results folder
-    holds runs of, in the order of `known`."""
-    folder = results / "runs"
-    held = {p.parts[len(folder.parts) + level] for p in folder.glob("*/*/seed=*")} if folder.exists() else set()
+    holds runs of (runs/TASK/VARIANT/seed=N), in the order of `known`."""
+    held = {seed.relative_to(results / "runs").parts[level] for seed in (results / "runs").glob("*/*/seed=*")}
     return [k for k in known if k in asked or k in held]
 
 
