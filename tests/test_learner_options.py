@@ -541,7 +541,8 @@ def test_the_bench_exports_each_finished_run_and_a_fresh_clone_trains_only_the_r
     assert commands(0) == []  # trained and evaluated: exported, nothing to run
     assert [c[2] for c in commands(1)] == ["trifinger_mj.evaluate"]  # trained, not evaluated: not exported
     record = learning.read_record(results / "runs" / "goal" / "crossq" / "seed=0")
-    assert record["reached"] == {0.3: (5000, 1 / 3), 0.5: (10000, 2 / 3)}  # 250 env steps/s and record["final"] == 0.6
+    assert record["reached"] == {0.3: (5000, 1 / 3), 0.5: (10000, 2 / 3)}  # at 250 env steps/s
+    assert record["final"] == 0.6 and record["final_episodes"] == 100
 
     shutil.rmtree(out)  # a fresh clone: only the results folder
     assert commands(0) == []

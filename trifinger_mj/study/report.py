@@ -300,7 +300,7 @@ def transfer_text(run: analyze.Run) -> str | None:
     bits = ["loads the source's " + ", ".join(loaded["parts"])]
     if t.get("replay"):
         bits.append(f"its replay buffer, {t.get('replay_fraction', 0.5):.0%} of every batch")
-    if t.get("fresh_critic_layer_norm") and "critic" not in loaded.get("parts", []):
+    if t.get("fresh_critic_layer_norm") and "critic" not in loaded["parts"]:
         bits.append("a fresh layer-normalised critic")
     if t.get("critic_pretrain"):
         bits.append(f"{t['critic_pretrain']:,} critic-only updates before the first regular one")
@@ -418,7 +418,7 @@ def sources_lines(study: Study, tasks: dict[str, TaskData], pretrain: dict[str, 
         lines += ["", "Zero-shot (the jump-start endpoint): each agent on its target task before any update, the "
                   "deterministic policy, mean over seeds [95 % t interval] (each seed's):", "",
                   "| task | condition | seeds | zero-shot fractional success |", "|---|---|---|---|", *rows]
-    return lines + kept_lines(tasks)
+    return lines
 
 
 def kept_lines(tasks: dict[str, TaskData]) -> list[str]:
@@ -471,7 +471,7 @@ def render(study: Study, results_dir: Path, tasks: dict[str, TaskData], pretrain
     lines += ["", "Verdict rules (m: the margin):", ""]
     lines += [f"- **{kind.replace('_', ' ')}**: {text}." for kind, text in claims.RULES.items()]
     lines += ["", "## Set-up", ""] + setup_lines(study, results_dir, tasks, pretrain)
-    lines += ["", "## Sources", ""] + sources_lines(study, tasks, pretrain)
+    lines += ["", "## Sources", ""] + sources_lines(study, tasks, pretrain) + kept_lines(tasks)
     left_out = sorted(key.removeprefix("pretrain/") for key in stale or {} if key.startswith("pretrain/"))
     if left_out:
         lines += ["", f"Left out, exported with other settings than this study file's: {', '.join(left_out)}."]
