@@ -42,7 +42,8 @@ RESULTS_KEYS = {"bin_episodes": 4, "max_rows": 250}
 # The claims' endpoints (trifinger_mj/study/claims.py), fixed in the study file before any run.
 REPORT_KEYS = {"name": None, "baseline": "scratch", "window": 20, "late_from": 0.7, "ttt_of_baseline": 0.8,
                "early_fraction": 0.3, "drop_span": 5000, "relative_margin": 0.2, "metric": "fractional_success",
-               "registered": None}  # when the endpoints were fixed, and what was seen before (the report says it)
+               "registered": None,  # when the endpoints were fixed, and what was seen before (the report says it)
+               "compare_with": None}  # another study whose exports each condition is set beside (Welch's t)
 REPORT_FRACTIONS = ("late_from", "ttt_of_baseline", "early_fraction", "relative_margin")  # each in (0, 1]
 RATE_KEYS = {"steps_per_s": 230.0, "eval_steps_per_s": 1500.0, "population_speedup": 1.4, "startup_s": 10.0}
 
@@ -234,6 +235,10 @@ def load_study(path: Path) -> Study:
         raise fail(f"{where}: report: baseline", f"{report['baseline']!r} is not a condition of this study")
     if report["registered"] is not None and not isinstance(report["registered"], str):
         raise fail(f"{where}: report: registered", f"must be a sentence or null, got {report['registered']!r}")
+    if report["compare_with"] is not None and (not isinstance(report["compare_with"], str)
+                                               or not re.fullmatch(r"[A-Za-z0-9_.-]+", report["compare_with"])):
+        raise fail(f"{where}: report: compare_with", f"must be another study's name or null, got "
+                   f"{report['compare_with']!r}")
     for key in REPORT_FRACTIONS:
         value = report[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
