@@ -641,3 +641,27 @@ def test_an_exported_transfer_source_holds_no_path_of_this_machine(tiny_study, m
     assert str(root) not in repr(read_extra(exported)) and read_extra(exported)["record"]["out_dir"] == "runs"
     agent = SAC(56, 9, SACConfig(device="cpu", hidden_sizes=(32, 32)))
     assert load(exported, agent, WHOLE_MODEL).counters["env_steps"] == run.total_steps
+
+
+def test_report_sets_each_condition_beside_the_study_it_compares_with(tiny_study, tmp_path):
+    root, _, _ = tiny_study
+    shutil.copytree(root / "results", tmp_path / "mine")
+    shutil.copytree(root / "results", tmp_path / "tiny")  # study tiny's exports, beside this study's
+    # there, scratch seed 0 ends 0.1 lower: here, scratch is 0.05 better on average
+    path = tmp_path / "tiny" / "goal" / "scratch" / "seed=0" / "eval" / "results.json"
+    data = json.loads(path.read_text())
+    here = [json.loads((root / "results" / "goal" / "scratch" / f"seed={s}" / "eval" / "results.json").read_text())
+            ["splits"]["in"]["fractional_success_mean"] for s in (0, 1)]
+    data["splits"]["in"]["fractional_success_mean"] -= 0.1
+    path.write_text(json.dumps(data))
+    tiny = load_study(TINY)
+    study = dataclasses.replace(tiny, report={**tiny.report, "compare_with": "tiny"})
+    text = study_report.build_report(study, tmp_path / "mine", tmp_path / "docs").read_text()
+    table = text.split("## Against study `tiny`")[1].split("\n## ")[0]
+    mean = sum(here) / 2
+    assert f"| 2 | scratch | in | 2 vs 2 | {mean:.3f} vs {mean - 0.05:.3f} | +0.050 [" in table, table
+    assert "| 2 | scratch | ood | 2 vs 2 | " in table and "| 2 | whole | in | 2 vs 2 | " in table
+    # a name that is no study fails when the study file is read, before anything runs
+    bad = variant(tmp_path, "bad_compare", report={"compare_with": "no such/study"})
+    with pytest.raises(ValueError, match="compare_with"):
+        load_study(bad)

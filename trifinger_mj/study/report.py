@@ -16,7 +16,7 @@ import yaml
 
 from trifinger_mj import analyze, stats
 from trifinger_mj.study import claims
-from trifinger_mj.study.definition import Study, strategy_of
+from trifinger_mj.study.definition import Study, load_study, strategy_of, study_path
 
 TASK_TITLES = {"size": "task 1 (random size)", "goal": "task 2 (random goal)", "mass": "task 3 (random mass, hidden)"}
 TASK_NUMBERS = {"size": 1, "goal": 2, "mass": 3}
@@ -445,6 +445,38 @@ def kept_lines(tasks: dict[str, TaskData]) -> list[str]:
             "| task | condition | seeds | evaluation - zero-shot | p |", "|---|---|---|---|---|", *rows]
 
 
+def comparison_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData]) -> list[str]:
+    """Each condition's final evaluations beside the same condition of the study `report.compare_with` names
+    (its exports in the folder beside this study's), Welch's t: what this study's departures change."""
+    other_name = study.report.get("compare_with")
+    if not other_name:
+        return []
+    other = load_study(study_path(other_name))
+    other_dir = Path(results_dir).parent / other.name
+    rows = []
+    for task, data in tasks.items():
+        if task not in other.tasks:
+            continue
+        theirs = load_task(other, other_dir, task)
+        for condition in data.runs:
+            for split in ("in", "ood"):
+                here, there = data.endpoints.of(condition, split), theirs.endpoints.of(condition, split)
+                if len(here) < 2 or len(there) < 2:
+                    continue
+                result = stats.welch(list(here.values()), list(there.values()))
+                rows.append(f"| {TASK_NUMBERS[task]} | {condition} | {split} | {len(here)} vs {len(there)} | "
+                            f"{result.mean_a:.3f} vs {result.mean_b:.3f} | {result.effect:+.3f} "
+                            f"[{result.low:+.3f}, {result.high:+.3f}] | {_p(result.p)} | {result.detectable:.2f} |")
+    head = [f"## Against study `{other.name}`", "",
+            f"Each condition's final evaluation (100 episodes per split, the deterministic policy) here and in study "
+            f"`{other.name}` (`{_rel(other_dir)}`, its exports as they are), this study's gain with a 95 % Welch t "
+            "interval; 'detectable': the smallest true gain this design finds significant 80 % of the time.", ""]
+    if not rows:
+        return head + ["No condition has two or more evaluated seeds in both studies yet."]
+    return head + ["| task | condition | split | seeds | mean here vs there | gain [95 % CI] | p | detectable |",
+                   "|---|---|---|---|---|---|---|---|", *rows]
+
+
 def _rel(path: Path) -> str:
     try:
         return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
@@ -475,6 +507,9 @@ def render(study: Study, results_dir: Path, tasks: dict[str, TaskData], pretrain
     left_out = sorted(key.removeprefix("pretrain/") for key in stale or {} if key.startswith("pretrain/"))
     if left_out:
         lines += ["", f"Left out, exported with other settings than this study file's: {', '.join(left_out)}."]
+    comparison = comparison_lines(study, results_dir, tasks)
+    if comparison:
+        lines += [""] + comparison
     for task, data in tasks.items():
         lines += ["", f"## {TASK_TITLES[task][0].upper() + TASK_TITLES[task][1:]}", ""]
         lines += condition_table(study, data)
