@@ -45,6 +45,12 @@ def test_the_command_trains_a_population_from_the_source_with_the_studys_schedul
     assert "eval.every=5000" in cmd and "task=mass" in cmd and "transfer.replay=true" in cmd and "population=3" in cmd
     assert "agent.lr=0.00055" in cmd and "agent.lr_final=0.0005005" in cmd  # lr x (1 - 0.9 x 15 k / 150 k)
     assert not any(c.startswith("lr=") for c in cmd)
+    # the critic as the source's unless the variant names its own
+    assert "agent.critic_layer_norm=false" in cmd
+    assert "agent.critic_layer_norm=true" in finetune.command(tmp_path / "src", tmp_path / "out", "mass", "replay_lr",
+                                                              3, 15000, 5000, source_layer_norm=True)
+    own = finetune.command(tmp_path / "src", tmp_path / "out", "mass", "policy_layer_norm_fade", 3, 15000, 5000)
+    assert [c for c in own if c.startswith("agent.critic_layer_norm")] == ["agent.critic_layer_norm=true"]
 
 
 def test_bad_arguments_are_refused(tmp_path, capsys):

@@ -57,12 +57,12 @@ def test_the_causalworld_preset_is_unchanged_and_every_option_is_off():
         "learn_alpha": False, "target_entropy": None, "timeout_as_terminal": True, "device": "auto",
         "cuda_graph": False, "n_step": 1, "critic_layer_norm": False, "crossq": False, "policy_delay": 1,
         "adam_beta1": 0.9}
-    cpu_fast = PRESETS["cpu_fast"]  # the one option it has adopted: 3-step returns
+    cpu_fast = PRESETS["cpu_fast"]  # the options it has adopted: 3-step returns, layer-normalised critics
     assert (cpu_fast.lr, cpu_fast.lr_final, cpu_fast.batch_size, cpu_fast.hidden_sizes, cpu_fast.updates_per_step,
-            cpu_fast.n_step) == (1e-3, 1e-4, 128, (128, 128), 0.5, 3)
+            cpu_fast.n_step, cpu_fast.critic_layer_norm) == (1e-3, 1e-4, 128, (128, 128), 0.5, 3, True)
+    assert not PRESETS["causalworld"].critic_layer_norm  # the paper's SAC as it was
     for preset in PRESETS.values():
-        assert (preset.critic_layer_norm, preset.crossq, preset.policy_delay, preset.adam_beta1) \
-            == (False, False, 1, 0.9)
+        assert (preset.crossq, preset.policy_delay, preset.adam_beta1) == (False, 1, 0.9)
 
 
 @pytest.mark.parametrize("overrides, message", [

@@ -167,6 +167,11 @@ def read_extra(path: str | os.PathLike) -> object:
     return _read(path)["extra"]
 
 
+def saved_config(path: str | os.PathLike) -> dict:
+    """The agent settings (SACConfig.to_dict) a checkpoint was saved with."""
+    return dict(_read(path)["meta"].get("config") or {})
+
+
 def _read(path: str | os.PathLike) -> dict:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
@@ -195,7 +200,9 @@ def _meta(agent: SAC) -> dict:
 
 
 def _describe(meta: dict) -> str:
-    return ", ".join(f"{key}={meta.get(key, '?')}" for key in ("obs_dim", "act_dim", "hidden_sizes"))
+    sizes = ", ".join(f"{key}={meta.get(key, '?')}" for key in ("obs_dim", "act_dim", "hidden_sizes"))
+    layer_norm = (meta.get("config") or {}).get("critic_layer_norm")
+    return sizes + ("" if layer_norm is None else f", critic_layer_norm={layer_norm}")
 
 
 def _network_state(agent: SAC, part: str) -> dict[str, torch.Tensor]:

@@ -146,6 +146,7 @@ PRESETS: dict[str, SACConfig] = {
         learn_alpha=True,
         timeout_as_terminal=False,
         n_step=3,  # 3-step returns: 2-3x the random-goal and random-mass tasks' learning in a wall time
+        critic_layer_norm=True,  # since 2026-12-24: random goal +0.17 in 10 minutes (docs/learning.md)
     ),
 }
 

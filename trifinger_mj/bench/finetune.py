@@ -28,8 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from trifinger_mj.agent.checkpoint import saved_config
 from trifinger_mj.bench import choices
 from trifinger_mj.lifetime import child_env
+from trifinger_mj.transfer import resolve_source
 
 BIN_STEPS = 2500
 KEEP_RATIO = 0.8  # the lowest bin after the first must stay above this fraction of the zero-shot level
@@ -147,8 +149,14 @@ def run_folder(out: Path, task: str, variant: str) -> Path:
     return out / task / variant
 
 
-def command(source: Path, out: Path, task: str, variant: str, seeds: int, steps: int, eval_every: int) -> list[str]:
+def command(source: Path, out: Path, task: str, variant: str, seeds: int, steps: int, eval_every: int,
+            source_layer_norm: bool = False) -> list[str]:
+    """The variant's training command; its critic is layer-normalised as the source's (``source_layer_norm``)
+    unless the variant names its own: a whole model loads that critic, and a variant then means the same
+    learner whatever cpu_fast's default is (layer norm since 2026-12-24)."""
     overrides = [o for o in VARIANTS[variant][1] if not o.startswith("lr=")]
+    if not any(o.startswith("agent.critic_layer_norm=") for o in overrides):
+        overrides.append(f"agent.critic_layer_norm={str(source_layer_norm).lower()}")
     lr = next((float(o[3:]) for o in VARIANTS[variant][1] if o.startswith("lr=")), SOURCE_LR)
     # The study's schedule, falling linearly to lr / 10 over 150 k steps: its first `steps` of them.
     lr_final = lr * (1 - 0.9 * steps / 150_000)
@@ -337,8 +345,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.eval_every <= 0 or args.steps % args.eval_every:
         parser.error(f"--eval-every={args.eval_every} must be a positive divisor of --steps={args.steps}")
     if not args.report_only:
-        jobs = [(t, v, command(args.source.resolve(), args.out, t, v, args.seeds, args.steps, args.eval_every))
-                for t in tasks for v in variants]
+        try:
+            layer_norm = bool(saved_config(resolve_source(args.source)).get("critic_layer_norm", False))
+        except ValueError as err:
+            parser.error(str(err))
+        jobs = [(t, v, command(args.source.resolve(), args.out, t, v, args.seeds, args.steps, args.eval_every,
+                               layer_norm)) for t in tasks for v in variants]
         run_all(jobs, args.jobs, args.out / "logs")
     results = [r for t in tasks for v in variants if (r := measure(args.out, t, v, args.steps)) is not None]
     if not results:

@@ -60,11 +60,15 @@ TASKS = {  # name: (overrides, thresholds on the evaluations' fractional success
     "mass": (["+experiment=small/baseline", "task=mass", "task.env.max_target_step=0.03", "agent.lr=0.001",
               "agent.lr_final=0.0001"], (0.3, 0.6)),
 }
-CROSSQ = ["agent.crossq=true", "agent.tau=1.0", "agent.policy_delay=3", "agent.adam_beta1=0.5"]
+CROSSQ = ["agent.crossq=true", "agent.critic_layer_norm=false", "agent.tau=1.0", "agent.policy_delay=3",
+          "agent.adam_beta1=0.5"]
+# Each variant names its critic's layer norm, so that it measures the same learner whatever cpu_fast adopts
+# (layer norm since 2026-12-24).
 VARIANTS = {  # name: (what it is, overrides of cpu_fast); the default list trains the first five
     "one_step": ("cpu_fast with one-step returns, as it was until 2026-12-18: [128, 128], batch 128, half an "
-                 "update per env step", ["agent.n_step=1"]),
-    "n_step3": ("today's cpu_fast: 3-step returns", ["agent.n_step=3"]),
+                 "update per env step", ["agent.n_step=1", "agent.critic_layer_norm=false"]),
+    "n_step3": ("cpu_fast from 2026-12-18 to 2026-12-24: 3-step returns", ["agent.n_step=3",
+                                                                             "agent.critic_layer_norm=false"]),
     "layer_norm": ("layer-normalised critics (RLPD)", ["agent.critic_layer_norm=true"]),
     "layer_norm_utd1": ("layer-normalised critics, one update per env step",
                         ["agent.critic_layer_norm=true", "agent.updates_per_step=1.0"]),
@@ -74,7 +78,8 @@ VARIANTS = {  # name: (what it is, overrides of cpu_fast); the default list trai
     "n_step3_layer_norm": ("3-step returns and layer-normalised critics",
                            ["agent.n_step=3", "agent.critic_layer_norm=true"]),
     "utd1_batch64": ("cpu_fast with twice the updates at half the batch", ["agent.updates_per_step=1.0",
-                                                                            "agent.batch_size=64"]),
+                                                                            "agent.batch_size=64",
+                                                                            "agent.critic_layer_norm=false"]),
 }
 DEFAULT_VARIANTS = ["one_step", "n_step3", "layer_norm", "layer_norm_utd1", "crossq"]
 

@@ -6,6 +6,8 @@ defaults:
   - override /curriculum: none
   - override /transfer: none
   - override /agent: cpu_fast
+agent:
+  critic_layer_norm: false   # the small study's learner, as it was run (cpu_fast adopted layer norm on 2026-12-24)
 task:
   env:
     episode_seconds: 5.0     # as small/pretrain_fixed, whose agents are transferred

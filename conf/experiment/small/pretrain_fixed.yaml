@@ -4,3 +4,5 @@
 # directory, or its checkpoints/best.pt, is the transfer.source of small/finetune.
 defaults:
   - /experiment/quickstart_causalworld_actions
+agent:
+  critic_layer_norm: false   # the small study's learner, as it was run (cpu_fast adopted layer norm on 2026-12-24)
