@@ -662,6 +662,7 @@ def test_report_sets_each_condition_beside_the_study_it_compares_with(tiny_study
     assert f"| 2 | scratch | in | 2 vs 2 | {mean:.3f} vs {mean - 0.05:.3f} | +0.050 [" in table, table
     assert "| 2 | scratch | ood | 2 vs 2 | " in table and "| 2 | whole | in | 2 vs 2 | " in table
     # a name that is no study fails when the study file is read, before anything runs
-    bad = variant(tmp_path, "bad_compare", report={"compare_with": "no such/study"})
-    with pytest.raises(ValueError, match="compare_with"):
-        load_study(bad)
+    for name in ("no such/study", "no_such_study"):
+        bad = variant(tmp_path, "bad_compare", report={"compare_with": name})
+        with pytest.raises(ValueError, match="compare_with"):
+            load_study(bad)

@@ -239,6 +239,9 @@ def load_study(path: Path) -> Study:
                                                or not re.fullmatch(r"[A-Za-z0-9_.-]+", report["compare_with"])):
         raise fail(f"{where}: report: compare_with", f"must be another study's name or null, got "
                    f"{report['compare_with']!r}")
+    if report["compare_with"] is not None and not study_path(report["compare_with"]).is_file():
+        raise fail(f"{where}: report: compare_with", f"no study {report['compare_with']!r}: "
+                   f"{study_path(report['compare_with'])} does not exist")
     for key in REPORT_FRACTIONS:
         value = report[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
