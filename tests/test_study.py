@@ -309,6 +309,7 @@ def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
     # what fine-tuning brought besides the loaded parts, so that a gain over scratch can be read
     assert "- Fine-tuning, as run: whole (task 2): loads the source's actor, critic, critic_target, log_alpha" in report
     assert "scratch (task 2)" not in report.split("- Learning from scratch")[0].split("## Set-up")[1]
+    assert "start with none of this (a fresh critic without layer norm, an empty buffer)" in report  # tiny's scratch
     # each fine-tuned seed against its own start: final in-distribution evaluation minus zero-shot
     gains = []
     for seed in (0, 1):

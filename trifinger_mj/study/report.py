@@ -317,17 +317,23 @@ def transfer_lines(tasks: dict[str, TaskData]) -> list[str]:
     """One line per way of fine-tuning, with the conditions that used it: a fine-tuning condition's gain over
     learning from scratch is all of it together, which a reader must know to read the transfer claims."""
     ways: dict[str, list[str]] = {}
+    fresh_layer_norm = set()  # the critic of the runs that load nothing: with layer norm or without
     for task, data in tasks.items():
         for condition, runs in data.runs.items():
             text = transfer_text(runs[0])
             if text is not None:
                 ways.setdefault(text, []).append(f"{condition} (task {TASK_NUMBERS[task]})")
+            elif (runs[0].path / "config.yaml").exists():
+                agent = yaml.safe_load((runs[0].path / "config.yaml").read_text())["config"].get("agent", {})
+                fresh_layer_norm.add(bool(agent.get("critic_layer_norm", False)))
     if not ways:
         return []
+    critic = {frozenset({True}): "a fresh critic with layer norm, ",
+              frozenset({False}): "a fresh critic without layer norm, "}.get(frozenset(fresh_layer_norm), "")
     return [f"- Fine-tuning, as run: {', '.join(conditions)}: {text}." for text, conditions in ways.items()] + [
-        "- Learning from scratch and the curricula start with none of this (a fresh critic without layer norm, an "
-        "empty buffer): a fine-tuning condition's gain over them is the loaded parts, the source's data and these "
-        "settings together, not the transferred policy alone."]
+        f"- Learning from scratch and the curricula start with none of this ({critic}an empty buffer): a "
+        "fine-tuning condition's gain over them is the loaded parts, the source's data and these settings "
+        "together, not the transferred policy alone."]
 
 
 def setup_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData],
