@@ -25,6 +25,22 @@ name: small_ln
 description: the small study with layer-normalised critics in every run, 5 seeds
 seeds: [0, 1, 2, 3, 4]
 population: true           # one process per condition trains its 5 seeds (population=5); false: a run per seed
+# Seeds 5-9 for the fine-tuning question left open on tasks 1 and 3, registered on 2026-12-24 (third sitting)
+# before any of these runs, after seeds 0-4 of every run below had been seen: final minus zero-shot +0.089
+# (p = 0.13) whole and +0.066 (p = 0.25) policy on random size, +0.117 (p = 0.067) and +0.097 (p = 0.14) on
+# random mass; spread 0.105-0.119 per seed. The confirmatory test: all 10 seeds, one-sample t, two-sided, at
+# Pocock's level for two looks (0.0294: the first look, which rejected nothing on these at 5 %, is then one of
+# a two-look design whose error is 5 %); it detects a mean gain of about 0.12 80 % of the time at that spread,
+# so the observed means sit at the edge of what it can find. Seeds 5-9 alone are reported as a replication.
+# scratch gets the seeds too, so that the secondary claims (fine-tuning against scratch) compare 10 with 10.
+more_seeds:
+  seeds: [5, 6, 7, 8, 9]
+  runs: [size/scratch, size/whole, size/policy, mass/scratch, mass/whole, mass/policy]
+  alpha: 0.0294
+  registered: >-
+    seeds 5-9 of scratch, whole and policy on tasks 1 and 3 (and the fixed sources 5-9 they start from) were
+    added on 2026-12-24 after seeds 0-4 had been seen, before any run of them; the test of all ten seeds is
+    at Pocock's two-look level 0.0294 (conf/study/small_ln.yaml says why).
 # Seed K of a fine-tuning condition starts from seed K of its pre-training run: each seed then replicates
 # the whole pipeline (pre-training and fine-tuning), so a lucky or unlucky source agent cannot decide a
 # verdict alone and the intervals carry the pre-training's spread. Costs 2 more runs per pre-training.

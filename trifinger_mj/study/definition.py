@@ -19,6 +19,7 @@ TOP_KEYS = {
     "name": "the study's name (results/<name>/)",
     "description": "one line on what the study is",
     "seeds": "list of seeds every condition runs",
+    "more_seeds": "seeds added to some runs after a first look: seeds, runs (task/condition), alpha, registered",
     "population": "true: one process per condition trains all seeds (population=K); false: one run per seed",
     "source_seed": "'same' (seed K fine-tunes from pre-training seed K) or a seed (all fine-tune from it)",
     "launcher": "the hydra/launcher option (local, slurm, ...) or null for Hydra's sequential one",
@@ -45,6 +46,7 @@ REPORT_KEYS = {"name": None, "baseline": "scratch", "window": 20, "late_from": 0
                "registered": None,  # when the endpoints were fixed, and what was seen before (the report says it)
                "compare_with": None}  # another study whose exports each condition is set beside (Welch's t)
 REPORT_FRACTIONS = ("late_from", "ttt_of_baseline", "early_fraction", "relative_margin")  # each in (0, 1]
+MORE_SEEDS_KEYS = ("seeds", "runs", "alpha", "registered")
 RATE_KEYS = {"steps_per_s": 230.0, "eval_steps_per_s": 1500.0, "population_speedup": 1.4, "startup_s": 10.0}
 
 
@@ -63,6 +65,18 @@ class PartSpec:
     source: str | None = None
     switch_at: list[float] | None = None
     tasks: list[str] | None = None
+
+
+@dataclass
+class MoreSeeds:
+    """Seeds added to some runs after the study's seeds were seen (a second look at a question they left open):
+    which runs, and the significance level the pooled test uses (stricter than 5 %, e.g. Pocock's 0.0294 for
+    two looks, so that looking twice keeps the error of one test at 5 %)."""
+
+    seeds: list[int]
+    runs: list[str]  # task/condition
+    alpha: float
+    registered: str
 
 
 @dataclass
@@ -85,6 +99,21 @@ class Study:
     results: dict[str, Any]
     report: dict[str, Any]
     rate: dict[str, float]
+    more_seeds: MoreSeeds | None = None
+
+    def seeds_of(self, task: str, condition: str) -> list[int]:
+        """The seeds a target-task condition runs: the study's, and more_seeds' where it names the run."""
+        extra = self.more_seeds.seeds if self.more_seeds and f"{task}/{condition}" in self.more_seeds.runs else []
+        return [*self.seeds, *extra]
+
+    def pretrain_seeds(self, name: str) -> list[int]:
+        """The seeds pre-training run `name` trains: those of the fine-tuning runs that start from it
+        (source_seed: same), or the one fixed source seed."""
+        if self.source_seed != "same":
+            return [self.source_seed]
+        extra = self.more_seeds.seeds if self.more_seeds and any(
+            self.conditions[run.split("/")[1]].source == name for run in self.more_seeds.runs) else []
+        return [*self.seeds, *extra]
 
     @property
     def report_name(self) -> str:
@@ -272,7 +301,37 @@ def load_study(path: Path) -> Study:
         report=report, rate={k: float(v) for k, v in rate.items()})
     if isinstance(source_seed, int) and pretrain and source_seed not in seeds:
         raise fail(f"{where}: source_seed", f"seed {source_seed} is not one of the study's seeds {seeds}")
+    if raw.get("more_seeds") is not None:
+        study.more_seeds = _more_seeds(raw["more_seeds"], study, f"{where}: more_seeds")
     return study
+
+
+def _more_seeds(raw: Any, study: Study, where: str) -> MoreSeeds:
+    spec = _check_keys(raw, MORE_SEEDS_KEYS, where)
+    seeds = spec.get("seeds")
+    if (not isinstance(seeds, list) or not seeds or len(set(seeds)) != len(seeds)
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+        raise fail(f"{where}: seeds", f"must be a list of distinct integers >= 0, got {seeds!r}")
+    shared = sorted(set(seeds) & set(study.seeds))
+    if shared:
+        raise fail(f"{where}: seeds", f"seeds {shared} are already the study's seeds {study.seeds}")
+    runs = spec.get("runs")
+    if not isinstance(runs, list) or not runs or not all(isinstance(r, str) for r in runs):
+        raise fail(f"{where}: runs", f"must be a list of task/condition names (e.g. size/whole), got {runs!r}")
+    for run in runs:
+        task, _, condition = run.partition("/")
+        cond = study.conditions.get(condition)
+        if task not in study.tasks or cond is None or (cond.tasks is not None and task not in cond.tasks):
+            raise fail(f"{where}: runs", f"{run!r} is not a task/condition this study runs (tasks: "
+                       f"{', '.join(study.tasks)}; conditions: {', '.join(study.conditions)})")
+    alpha = spec.get("alpha", 0.05)
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not 0 < alpha <= 0.05:
+        raise fail(f"{where}: alpha", f"must be a significance level in (0, 0.05], got {alpha!r}")
+    registered = spec.get("registered")
+    if not isinstance(registered, str) or not registered.strip():
+        raise fail(f"{where}: registered", "say when the seeds were added and what had been seen before "
+                   f"(a sentence), got {registered!r}")
+    return MoreSeeds(list(seeds), list(runs), float(alpha), registered.strip())
 
 
 def _names(mapping: Any) -> list[str]:

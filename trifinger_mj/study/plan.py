@@ -134,11 +134,24 @@ class Plan:
         own config, so a fine-tuning member with source_seed: same starts from its own seed's source."""
         return self.study.population
 
+    def population_seeds(self, run: RunSpec) -> list[int]:
+        """The seeds that train in one population with `run`: the consecutive block of its condition's seeds
+        (the study's, more_seeds' after them) that holds run.seed."""
+        seeds = sorted(self.study.pretrain_seeds(run.condition) if run.phase == "pretrain"
+                       else self.study.seeds_of(run.group, run.condition))
+        blocks: list[list[int]] = []
+        for seed in seeds:
+            if blocks and seed == blocks[-1][-1] + 1:
+                blocks[-1].append(seed)
+            else:
+                blocks.append([seed])
+        return next(block for block in blocks if run.seed in block)
+
     def run_overrides(self, run: RunSpec, seeds: list[int] | None = None) -> list[str]:
-        """A run's overrides; in a population its condition's, for `seeds` (consecutive; default: the study's):
-        the members' seeds follow the first."""
+        """A run's overrides; in a population its condition's, for `seeds` (consecutive; default: the block
+        population_seeds gives): the members' seeds follow the first."""
         if self.pooled(run):
-            seeds = self.study.seeds if seeds is None else seeds
+            seeds = self.population_seeds(run) if seeds is None else seeds
             members = [f"population={len(seeds)}", f"seed={min(seeds)}"]
         else:
             members = [f"seed={run.seed}"]
@@ -175,13 +188,12 @@ def build_plan(study: Study, runs_dir: Path, results_dir: Path, docs_dir: Path, 
     runs_dir, results_dir, docs_dir = (Path(p).expanduser().absolute() for p in (runs_dir, results_dir, docs_dir))
     runs: list[RunSpec] = []
     base = normalize(study.overrides, f"{study.path}: overrides")
-    pretrain_seeds = study.seeds if study.source_seed == "same" else [study.source_seed]
     for name, spec in study.pretrain.items():
         where = f"{study.path}: pre-training run {name!r}"
         overrides = {**base, **normalize(spec.overrides, where)}
         if spec.total_steps:
             overrides["total_steps"] = f"total_steps={spec.total_steps}"
-        for seed in pretrain_seeds:
+        for seed in study.pretrain_seeds(name):
             runs.append(RunSpec(f"pretrain/{name}/seed={seed}", "pretrain", "pretrain", name, seed, dict(overrides),
                                 splits=list(spec.splits), strategy="pre-training"))
     for task, tspec in study.tasks.items():
@@ -193,7 +205,7 @@ def build_plan(study: Study, runs_dir: Path, results_dir: Path, docs_dir: Path, 
             overrides = {**base, **task_overrides, **normalize(cond.overrides, where)}
             if tspec.total_steps:
                 overrides["total_steps"] = f"total_steps={tspec.total_steps}"
-            for seed in study.seeds:
+            for seed in study.seeds_of(task, name):
                 runs.append(RunSpec(f"{task}/{name}/seed={seed}", "target", task, name, seed, dict(overrides),
                                     splits=list(tspec.splits), strategy=strategy_of(cond, study)))
     plan = Plan(study, runs_dir, results_dir, docs_dir, runs, {"joblib": False, "subdir": ""})

@@ -86,8 +86,8 @@ def dry_run_text(plan: Plan, runs: list[RunSpec]) -> str:
                          "interrupted; its checkpoints/latest.pt cannot be read (its rerun says what to do)")
             lines.append(f"  {run.key:<32} {run.total_steps:>9,} steps  {state}")
             lines.append(f"      {run.run_dir}")
-            if plan.pooled(run) and run.seed != min(plan.study.seeds):
-                lines.append(f"      (trains in the population of seed {min(plan.study.seeds)}'s command)")
+            if plan.pooled(run) and run.seed != plan.population_seeds(run)[0]:
+                lines.append(f"      (trains in the population of seed {plan.population_seeds(run)[0]}'s command)")
             else:
                 lines.append(f"      {shlex.join(plan.train_command(run))}")
         if study.launch == "sweeps":

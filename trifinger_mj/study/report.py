@@ -342,6 +342,8 @@ def setup_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData],
     n_runs = sum(len(g) for d in tasks.values() for g in d.runs.values()) + sum(len(g) for g in pretrain.values())
     lines = [
         f"- Study: `{study.path.name}` ({study.description or study.name}); seeds {study.seeds}, "
+        + (f"seeds {study.more_seeds.seeds} too in {', '.join(study.more_seeds.runs)} (and their sources), "
+           if study.more_seeds else "")
         + ("trained as populations" if study.population else "one run per seed")
         + f"; {n_runs} finished runs exported to `{_rel(results_dir)}`.",
         "- Every run: `" + " ".join(study.overrides) + "` (the study's overrides, pre-training included)."
@@ -427,28 +429,46 @@ def sources_lines(study: Study, tasks: dict[str, TaskData], pretrain: dict[str, 
     return lines
 
 
-def kept_lines(tasks: dict[str, TaskData]) -> list[str]:
+def kept_lines(study: Study, tasks: dict[str, TaskData]) -> list[str]:
     """Does fine-tuning keep and build on what it loaded? Each fine-tuned seed's final in-distribution
     evaluation minus its own zero-shot level: the deterministic policy on episodes of the target task before
-    and after its updates."""
+    and after its updates. Where more_seeds adds seeds to a run, the first look (the study's seeds), the added
+    seeds alone (a replication) and all of them (at more_seeds' level) are rows of their own."""
     rows = []
+    more = study.more_seeds
     for task, data in tasks.items():
         for condition, seeds in data.endpoints.sources.items():
-            values = data.endpoints.values[condition]
-            gains = [values[s]["in"] - values[s]["jump"] for s in sorted(seeds)
-                     if not math.isnan(values[s].get("in", math.nan)) and not math.isnan(values[s].get("jump", math.nan))]
-            if len(gains) < 2:
+            if not study.conditions[condition].source:  # a run from scratch has no loaded start to keep
                 continue
-            result = stats.one_sample(gains)
-            rows.append(f"| {TASK_NUMBERS[task]} | {condition} | {len(gains)} | {result.effect:+.3f} "
-                        f"[{result.low:+.3f}, {result.high:+.3f}] | {_p(result.p)} |")
+            values = data.endpoints.values[condition]
+            gains = {s: values[s]["in"] - values[s]["jump"] for s in sorted(seeds)
+                     if not math.isnan(values[s].get("in", math.nan)) and not math.isnan(values[s].get("jump", math.nan))}
+            groups = [("all", list(gains.values()), 0.05)]
+            if more and f"{task}/{condition}" in more.runs:
+                groups = [("first look", [g for s, g in gains.items() if s in study.seeds], 0.05),
+                          ("added seeds", [g for s, g in gains.items() if s in more.seeds], 0.05),
+                          ("all", list(gains.values()), more.alpha)]
+            for name, group, alpha in groups:
+                if len(group) < 2:
+                    continue
+                result = stats.one_sample(group)
+                verdict = ("builds" if result.effect > 0 and result.p < alpha else
+                           "loses" if result.effect < 0 and result.p < alpha else "keeps")
+                rows.append(f"| {TASK_NUMBERS[task]} | {condition} | {name} | {len(group)} | {result.effect:+.3f} "
+                            f"[{result.low:+.3f}, {result.high:+.3f}] | {_p(result.p)} | {alpha:g} | {verdict} |")
     if not rows:
         return []
-    return ["", "Fine-tuning against its own start: each fine-tuned seed's final in-distribution evaluation minus "
-            "its zero-shot level (the same agent measured alike before and after its updates: the deterministic policy "
-            "on other episodes of the same distribution), mean over seeds "
-            "[95 % t interval], one-sample t:", "",
-            "| task | condition | seeds | evaluation - zero-shot | p |", "|---|---|---|---|---|", *rows]
+    lines = ["", "Fine-tuning against its own start: each fine-tuned seed's final in-distribution evaluation minus "
+             "its zero-shot level (the same agent measured alike before and after its updates: the deterministic "
+             "policy on other episodes of the same distribution), mean over seeds [95 % t interval], one-sample t; "
+             "**builds** where the mean is above 0 at p below the level α, **loses** where below, **keeps** "
+             "otherwise (not significantly below its start):"]
+    if more:
+        lines[-1] += (f" Seeds {more.seeds} were added to {', '.join(more.runs)} after the first look; each of "
+                      f"those has three rows: the first look (seeds {study.seeds}), the added seeds alone (a "
+                      f"replication) and all of them, at α = {more.alpha:g}. Registered: {more.registered}")
+    return lines + ["", "| task | condition | seeds | n | evaluation - zero-shot | p | α | verdict |",
+                    "|---|---|---|---|---|---|---|---|", *rows]
 
 
 def comparison_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData]) -> list[str]:
@@ -509,7 +529,7 @@ def render(study: Study, results_dir: Path, tasks: dict[str, TaskData], pretrain
     lines += ["", "Verdict rules (m: the margin):", ""]
     lines += [f"- **{kind.replace('_', ' ')}**: {text}." for kind, text in claims.RULES.items()]
     lines += ["", "## Set-up", ""] + setup_lines(study, results_dir, tasks, pretrain)
-    lines += ["", "## Sources", ""] + sources_lines(study, tasks, pretrain) + kept_lines(tasks)
+    lines += ["", "## Sources", ""] + sources_lines(study, tasks, pretrain) + kept_lines(study, tasks)
     left_out = sorted(key.removeprefix("pretrain/") for key in stale or {} if key.startswith("pretrain/"))
     if left_out:
         lines += ["", f"Left out, exported with other settings than this study file's: {', '.join(left_out)}."]

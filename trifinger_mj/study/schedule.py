@@ -30,7 +30,7 @@ def measure_rates(plan: Plan) -> Rates:
                 if summary.get("wall_time_s", 0) > 1 and summary.get("env_steps", 0) > 0:
                     member_rate = summary["env_steps"] / summary["wall_time_s"]
                     if plan.pooled(run):  # K members in one process: as one run's rate at the assumed speed-up
-                        member_rate *= len(plan.study.seeds) / rate["population_speedup"]
+                        member_rate *= len(plan.population_seeds(run)) / rate["population_speedup"]
                     train_rates.append(member_rate)
             except (OSError, ValueError):
                 pass
