@@ -150,6 +150,56 @@ def test_population_pools_every_conditions_seeds(tmp_path):
     assert "seed=${seed}" in " ".join(plan.launch_command(whole, 1))
 
 
+MORE_SEEDS = {"seeds": [2, 3], "runs": ["goal/whole"], "alpha": 0.0294, "registered": "seeds 2-3 after a first look"}
+
+
+def test_more_seeds_train_the_named_runs_and_their_sources_only(tmp_path):
+    path = variant(tmp_path, "more", population=True, launch="runs", more_seeds=MORE_SEEDS)
+    plan = build_plan(load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    assert [r.key for r in plan.runs] == [
+        *(f"pretrain/fixed/seed={s}" for s in range(4)), "goal/scratch/seed=0", "goal/scratch/seed=1",
+        *(f"goal/whole/seed={s}" for s in range(4))]
+    assert plan.runs[-1].source.key == "pretrain/fixed/seed=3"
+    whole = [r for r in plan.runs if r.condition == "whole"]
+    assert plan.population_seeds(whole[3]) == [0, 1, 2, 3]
+    # with seeds 0-1 done, one process trains the added seeds: population=2 from seed 2
+    command = plan.launch_command([r for r in whole if r.seed >= 2], 1)
+    assert "population=2" in command and "seed=2" in command and "seed=0" not in command
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"seeds": [1, 2]}, "seeds [1] are already the study's seeds"),
+    ({"runs": ["goal/middle"]}, "'goal/middle' is not a task/condition this study runs"),
+    ({"runs": ["size/whole"]}, "'size/whole' is not a task/condition this study runs"),
+    ({"alpha": 0.1}, "alpha: must be a significance level in (0, 0.05], got 0.1"),
+    ({"registered": None}, "registered: say when the seeds were added"),
+    ({"seed": [2]}, "unknown key 'seed'"),
+])
+def test_bad_more_seeds_fail_when_the_study_is_read(tmp_path, change, message):
+    path = variant(tmp_path, "bad_more", more_seeds={**MORE_SEEDS, **change})
+    with pytest.raises(ValueError, match="more_seeds") as err:
+        load_study(path)
+    assert message in str(err.value), err.value
+
+
+def test_fine_tuning_against_its_own_start_shows_the_first_look_the_added_seeds_and_all(tmp_path):
+    from trifinger_mj.study import claims
+
+    study = load_study(variant(tmp_path, "more", more_seeds=MORE_SEEDS))
+    gains = {0: 0.10, 1: 0.12, 2: 0.11, 3: 0.13}  # known answers: each pair p > 0.05, all four p < 0.001
+    endpoints = claims.Endpoints("goal", 200.0, None)
+    endpoints.values["whole"] = {s: {"jump": 0.5, "in": 0.5 + g} for s, g in gains.items()}
+    endpoints.sources["whole"] = {s: f"agent {s}" for s in gains}
+    endpoints.values["scratch"] = {s: {"jump": 0.0, "in": 0.5} for s in (0, 1)}
+    endpoints.sources["scratch"] = {0: None, 1: None}
+    lines = study_report.kept_lines(study, {"goal": study_report.TaskData("goal", {}, endpoints)})
+    rows = [line for line in lines if line.startswith("| 2 |")]
+    assert [row.split(" | ")[1:4] + row.split(" | ")[-2:] for row in rows] == [
+        ["whole", "first look", "2", "0.05", "keeps |"], ["whole", "added seeds", "2", "0.05", "keeps |"],
+        ["whole", "all", "4", "0.0294", "builds |"]], rows  # scratch loaded nothing: no row
+    assert "+0.115 [" in rows[2] and "Seeds [2, 3] were added to goal/whole" in " ".join(lines)
+
+
 def test_dry_run_lists_everything_and_changes_nothing(tmp_path, capsys, monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError(f"--dry-run started a process: {args}")
