@@ -9,6 +9,11 @@ and as populations of K members (`training.train_population`), alternating in ro
 A population's rate is its members' env steps over its wall time (K x steps / seconds); the ratio is that
 over the single run's rate, the best round of each. One core's worth of single runs is one run at a time,
 so a ratio above 1 is what the population saves on a laptop's seed sweep.
+
+A second table splits that ratio in two: the gradient update alone (one agent's against a population's per
+member, timed on random batches, alternating in the same rounds) and everything else a member's env step
+costs (the env, acting, the replay buffer, the loop: the run's wall time less its updates, per env step).
+The whole ratio lies between the two, weighted by their shares of the time.
 """
 
 from __future__ import annotations
@@ -20,9 +25,16 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import torch
+
 from trifinger_mj import training
+from trifinger_mj.agent import SAC, SACConfig
+from trifinger_mj.agent.population import Population
+from trifinger_mj.agent.replay import Batch
 from trifinger_mj.bench.train import compose
 from trifinger_mj.config import TrainConfig
+
+OBS_DIM, ACT_DIM = 56, 9  # the pushing tasks' observation and action (the update's cost depends on them only)
 
 
 def bench_config(overrides: Sequence[str], agent: str, steps: int, threads: int) -> TrainConfig:
@@ -43,6 +55,31 @@ def time_members(config: TrainConfig, members: int) -> float:
             configs = [dataclasses.replace(config, seed=k) for k in range(members)]
             training.train_population(configs, [Path(tmp) / f"seed={k}" for k in range(members)])
         return time.perf_counter() - start
+
+
+def update_seconds(config: SACConfig, members: int, updates: int, seed: int = 0) -> float:
+    """Wall seconds per gradient update of one agent (members=0) or of a population of `members`, on random
+    batches of the config's size (after 5 untimed updates)."""
+    torch.manual_seed(seed)
+    agents = [SAC(OBS_DIM, ACT_DIM, config) for _ in range(max(members, 1))]
+    learner = agents[0] if members == 0 else Population(agents)
+    rows = max(members, 1)
+    shapes = ((OBS_DIM,), (ACT_DIM,), (), (OBS_DIM,), ())
+    batch = Batch(*(torch.randn(rows, config.batch_size, *shape) for shape in shapes))
+    batch = batch._replace(actions=batch.actions.clamp(-1, 1), dones=(batch.dones > 1.0).float())
+    if members == 0:
+        batch = Batch(*(t[0] for t in batch))
+    for _ in range(5):
+        learner.update(batch)
+    start = time.perf_counter()
+    for _ in range(updates):
+        learner.update(batch)
+    return (time.perf_counter() - start) / updates
+
+
+def updates_in(config: TrainConfig) -> float:
+    """The gradient updates one member makes in a run of `config` (from learning_starts on)."""
+    return max(config.total_steps - config.agent.learning_starts, 0) * config.agent.updates_per_step
 
 
 def _ints(text: str) -> list[int]:
@@ -68,20 +105,40 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"{args.steps:,} env steps per member of {' '.join(args.overrides)}; best of {args.rounds} rounds\n")
     print("| agent | threads | K | single run: env steps/s | population: env steps/s per member | ratio |")
     print("|---|---|---|---|---|---|")
+    splits = []
     for agent in args.agents.split(","):
         for threads in args.threads:
             config = bench_config(args.overrides, agent, args.steps, threads)
             time_members(dataclasses.replace(config, total_steps=300), 1)  # untimed: first-use costs
+            torch.set_num_threads(threads)
             best: dict[int, float] = {}
+            best_update: dict[int, float] = {}
             for _ in range(args.rounds):
                 for members in [0, *args.members]:
                     seconds = time_members(config, members)
                     best[members] = min(best.get(members, float("inf")), seconds)
+                    update = update_seconds(config.agent, members, updates=100)
+                    best_update[members] = min(best_update.get(members, float("inf")), update)
             single = args.steps / best[0]
             for members in args.members:
                 per_member = members * args.steps / best[members]
                 print(f"| {agent} | {threads} | {members} | {single:.0f} | {per_member:.0f} | {per_member / single:.2f}x |",
                       flush=True)
+            splits.append((agent, threads, config, best, best_update))
+    print("\nThe same ratio in two parts: the update alone, and the rest of a member's env step (the run's wall time "
+          "less its updates)\n")
+    print("| agent | threads | K | update: single ms | population ms per member | ratio | rest per env step: "
+          "single ms | population ms per member | ratio |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for agent, threads, config, best, best_update in splits:
+        updates = updates_in(config)
+        rest_single = (best[0] - updates * best_update[0]) / args.steps
+        for members in args.members:
+            per_member_update = best_update[members] / members
+            rest = (best[members] - updates * best_update[members]) / (members * args.steps)
+            print(f"| {agent} | {threads} | {members} | {best_update[0] * 1e3:.2f} | {per_member_update * 1e3:.2f} | "
+                  f"{best_update[0] / per_member_update:.2f}x | {rest_single * 1e3:.2f} | {rest * 1e3:.2f} | "
+                  f"{rest_single / rest:.2f}x |", flush=True)
     return 0
 
 
