@@ -301,3 +301,14 @@ def test_the_report_says_when_the_endpoints_were_registered(synthetic, tmp_path)
     path.write_text(yaml.safe_dump(raw))
     with pytest.raises(ValueError, match="report: registered.*2026"):
         load_study(path)
+
+
+def test_a_gain_over_a_reference_that_rounds_to_zero_gets_no_share():
+    from trifinger_mj.study.report import result_text
+
+    zero_shot = stats.welch([0.4, 0.5, 0.3], [0.0, 1e-6, 0.0])  # an untrained agent's jump start: about 0
+    _, effect, _, _ = result_text(claims.Result("jump", "whole", "scratch", zero_shot, 0.0, 1e-6 / 3))
+    assert effect.startswith("+0.400 [") and "%" not in effect, effect
+    late = stats.welch([0.4, 0.5, 0.3], [0.1, 0.2, 0.3])
+    _, effect, _, _ = result_text(claims.Result("late", "whole", "scratch", late, 0.04, 0.2))
+    assert "(+100 %)" in effect, effect

@@ -197,7 +197,10 @@ def result_text(result: claims.Result) -> tuple[str, str, str, str]:
         reached = f" (reached {result.reached[result.a]}, {result.reached[result.b]})" if result.reached else ""
         compared = f"{label}: {result.a} {_value(e, c.mean_a)} vs {result.b} {_value(e, c.mean_b)}{reached} " \
                    f"(n = {c.n_a}, {c.n_b})"
-    relative = "" if not result.reference or math.isnan(c.effect) else f" ({100 * c.effect / result.reference:+.0f} %)"
+    # No share of a reference that rounds to 0 as shown (an untrained agent's zero-shot level): it would be noise.
+    shown_zero = not result.reference or math.isnan(result.reference) or \
+        abs(result.reference) < (0.5 if e == "ttt" else 0.0005)
+    relative = "" if shown_zero or math.isnan(c.effect) else f" ({100 * c.effect / result.reference:+.0f} %)"
     interval = "" if math.isnan(c.low) else f" [{_value(e, c.low, True)}, {_value(e, c.high, True)}]"
     effect = f"{_value(e, c.effect, True)}{interval}{relative}; m = {_value(e, result.margin)}"
     return compared, effect, f"{c.test}, p {_p(c.p)}", _value(e, c.detectable)
@@ -462,7 +465,7 @@ def kept_lines(study: Study, tasks: dict[str, TaskData]) -> list[str]:
              "its zero-shot level (the same agent measured alike before and after its updates: the deterministic "
              "policy on other episodes of the same distribution), mean over seeds [95 % t interval], one-sample t; "
              "**builds** where the mean is above 0 at p below the level α, **loses** where below, **keeps** "
-             "otherwise (not significantly below its start):"]
+             "otherwise (not significantly below its start)."]
     if more:
         lines[-1] += (f" Seeds {more.seeds} were added to {', '.join(more.runs)} after the first look; each of "
                       f"those has three rows: the first look (seeds {study.seeds}), the added seeds alone (a "
