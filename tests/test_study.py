@@ -368,7 +368,7 @@ def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
         final = json.loads((exported / "eval" / "results.json").read_text())["splits"]["in"]
         gains.append(final["fractional_success_mean"] - zero_shot["fractional_success_mean"])
     kept = report.split("Fine-tuning against its own start")[1].split("## ")[0]
-    assert f"| 2 | whole | 2 | {sum(gains) / 2:+.3f} [" in kept
+    assert f"| 2 | whole | all | 2 | {sum(gains) / 2:+.3f} [" in kept
     # the order: pre-training sweep, then the target sweeps, then evaluations
     starts = [line for line in out.splitlines() if " start " in line and "analyze" not in line]
     assert "pretrain/fixed" in starts[0] and all("evaluate" in s for s in starts[-6:])
