@@ -22,7 +22,7 @@
 #   three tasks, then the rest (across-task and curricula), so a sitting that ends early leaves the primary
 #   question answered first.
 name: small_ln
-description: the small study with layer-normalised critics in every run, 5 seeds
+description: the small study with layer-normalised critics in every run, 5 seeds (10 for fine-tuning on tasks 1 and 3)
 seeds: [0, 1, 2, 3, 4]
 population: true           # one process per condition trains its 5 seeds (population=5); false: a run per seed
 # Seeds 5-9 for the fine-tuning question left open on tasks 1 and 3, registered on 2026-12-24 (third sitting)
