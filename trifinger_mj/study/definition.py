@@ -148,6 +148,13 @@ def _string_list(value: Any, where: str) -> list[str]:
     return list(value)
 
 
+def _seed_list(value: Any, where: str) -> list[int]:
+    if (not isinstance(value, list) or not value or len(set(value)) != len(value)
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)):
+        raise fail(where, f"must be a list of distinct integers >= 0, got {value!r}")
+    return list(value)
+
+
 def _positive_int(value: Any, where: str, allow_none: bool = True) -> int | None:
     if value is None and allow_none:
         return None
@@ -179,10 +186,7 @@ def load_study(path: Path) -> Study:
     where = str(path)
     raw = _check_keys(raw, TOP_KEYS, where)
 
-    seeds = raw.get("seeds", [0, 1, 2])
-    if (not isinstance(seeds, list) or not seeds or len(set(seeds)) != len(seeds)
-            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
-        raise fail(f"{where}: seeds", f"must be a list of distinct integers >= 0, got {seeds!r}")
+    seeds = _seed_list(raw.get("seeds", [0, 1, 2]), f"{where}: seeds")
     population = raw.get("population", False)
     if not isinstance(population, bool):
         raise fail(f"{where}: population", f"must be true or false, got {population!r}")
@@ -308,10 +312,7 @@ def load_study(path: Path) -> Study:
 
 def _more_seeds(raw: Any, study: Study, where: str) -> MoreSeeds:
     spec = _check_keys(raw, MORE_SEEDS_KEYS, where)
-    seeds = spec.get("seeds")
-    if (not isinstance(seeds, list) or not seeds or len(set(seeds)) != len(seeds)
-            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
-        raise fail(f"{where}: seeds", f"must be a list of distinct integers >= 0, got {seeds!r}")
+    seeds = _seed_list(spec.get("seeds"), f"{where}: seeds")
     shared = sorted(set(seeds) & set(study.seeds))
     if shared:
         raise fail(f"{where}: seeds", f"seeds {shared} are already the study's seeds {study.seeds}")

@@ -9,10 +9,12 @@ import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable, TypeVar
 
 from trifinger_mj.paths import data_dir
 from trifinger_mj.study.definition import Study, StudyError, fail, strategy_of
+
+T = TypeVar("T")
 
 
 PHYSICS_DT = 0.004  # s per physics step (trifinger_mj.env)
@@ -137,15 +139,9 @@ class Plan:
     def population_seeds(self, run: RunSpec) -> list[int]:
         """The seeds that train in one population with `run`: the consecutive block of its condition's seeds
         (the study's, more_seeds' after them) that holds run.seed."""
-        seeds = sorted(self.study.pretrain_seeds(run.condition) if run.phase == "pretrain"
-                       else self.study.seeds_of(run.group, run.condition))
-        blocks: list[list[int]] = []
-        for seed in seeds:
-            if blocks and seed == blocks[-1][-1] + 1:
-                blocks[-1].append(seed)
-            else:
-                blocks.append([seed])
-        return next(block for block in blocks if run.seed in block)
+        seeds = (self.study.pretrain_seeds(run.condition) if run.phase == "pretrain"
+                 else self.study.seeds_of(run.group, run.condition))
+        return next(block for block in consecutive_blocks(seeds, lambda s: s) if run.seed in block)
 
     def run_overrides(self, run: RunSpec, seeds: list[int] | None = None) -> list[str]:
         """A run's overrides; in a population its condition's, for `seeds` (consecutive; default: the block
@@ -395,15 +391,17 @@ def launch_units(plan: Plan, runs: list[RunSpec]) -> list[list[RunSpec]]:
     for run in runs:
         key = (run.group, run.condition) if plan.pooled(run) else (run.key,)
         units.setdefault(key, []).append(run)
-    blocks = []
-    for unit in units.values():
-        unit.sort(key=lambda r: r.seed)
-        blocks.append([unit[0]])
-        for run in unit[1:]:
-            if run.seed == blocks[-1][-1].seed + 1:
-                blocks[-1].append(run)
-            else:
-                blocks.append([run])
+    return [block for unit in units.values() for block in consecutive_blocks(unit, lambda r: r.seed)]
+
+
+def consecutive_blocks(items: list[T], seed_of: Callable[[T], int]) -> list[list[T]]:
+    """`items` sorted by seed and split where the seeds stop being consecutive: seeds 0, 1, 3 -> [0, 1], [3]."""
+    blocks: list[list[T]] = []
+    for item in sorted(items, key=seed_of):
+        if blocks and seed_of(item) == seed_of(blocks[-1][-1]) + 1:
+            blocks[-1].append(item)
+        else:
+            blocks.append([item])
     return blocks
 
 
