@@ -44,11 +44,11 @@ def dirs(root: Path) -> list[str]:
     return ["--runs", str(root / "runs"), "--results", str(root / "results"), "--docs", str(root / "docs")]
 
 
-def variant(tmp_path: Path, name: str, base: Path = TINY, **changes) -> Path:
+def variant(tmp_path: Path, stem: str, base: Path = TINY, **changes) -> Path:
     """A copy of a study file with top-level keys replaced."""
     data = yaml.safe_load(base.read_text())
     data.update(changes)
-    path = tmp_path / f"{name}.yaml"
+    path = tmp_path / f"{stem}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
 
@@ -306,6 +306,7 @@ def test_a_source_trained_again_by_its_stop_rule_keeps_what_was_fine_tuned_from_
     ({"overrides": ["agent.lr=1e-3,1e-4"]}, "is a sweep"),
     ({"overrides": ["agent.lr=-1"]}, "agent.lr"),
     ({"report": {"baseline": "nothing"}}, "'nothing' is not a condition"),
+    ({"report": {"own_start_alpha": 0.1}}, "own_start_alpha: must be a significance level in (0, 0.05], got 0.1"),
 ])
 def test_bad_study_file_fails_before_anything_runs(tmp_path, capsys, change, message):
     path = variant(tmp_path, "bad", **change)
@@ -717,3 +718,61 @@ def test_report_sets_each_condition_beside_the_study_it_compares_with(tiny_study
         bad = variant(tmp_path, "bad_compare", report={"compare_with": name})
         with pytest.raises(ValueError, match="compare_with"):
             load_study(bad)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# A study that continues another's runs to a longer budget
+
+
+def test_a_continuing_study_extends_copies_of_the_other_studys_runs_and_leaves_them_alone(tmp_path, capsys):
+    root = tmp_path / "study"  # both studies' runs side by side, as runs/study/<name>
+    base_dirs = ["--runs", str(root / "tiny"), "--results", str(tmp_path / "results" / "tiny"),
+                 "--docs", str(tmp_path / "docs")]
+    assert main(["tiny", *base_dirs]) == 0
+    base = build_plan(load_study(TINY), root / "tiny", tmp_path / "results" / "tiny", tmp_path / "docs")
+    before = files_under(root / "tiny")
+    tiny = yaml.safe_load(TINY.read_text())
+    longer = variant(tmp_path, "tiny_long", name="tiny_long", continues="tiny",
+                     tasks={"goal": {"total_steps": 300}},
+                     report={**tiny["report"], "name": "study_tiny_long", "own_start_alpha": 0.01})
+    long_dirs = ["--runs", str(root / "tiny_long"), "--results", str(tmp_path / "results" / "tiny_long"),
+                 "--docs", str(tmp_path / "docs")]
+    assert main(["--config", str(longer), *long_dirs]) == 0
+    assert files_under(root / "tiny") == before  # the continued study's runs are untouched
+    plan = build_plan(load_study(longer), root / "tiny_long", tmp_path / "results" / "tiny_long", tmp_path / "docs")
+    for run, was in zip(plan.runs, base.runs):
+        assert run.key == was.key
+        if run.phase == "pretrain":  # the sources are the other study's, not trained again here
+            assert run.run_dir == was.run_dir
+            continue
+        assert run.run_dir == root / "tiny_long" / was.run_dir.relative_to(root / "tiny")
+        summary = json.loads((run.run_dir / "summary.json").read_text())
+        assert summary["env_steps"] == 300 and eval_state(plan, run) == "done"
+        steps = [int(r["env_step"]) for r in csv.DictReader(open(run.run_dir / "episodes.csv"))]
+        assert steps == sorted(steps) and steps[0] < 200 < steps[-1]  # one curve, on from the other's
+        if run.source is not None:  # the jump start is the one measured before the first run's updates
+            assert summary["transfer"]["zero_shot"] == \
+                json.loads((was.run_dir / "summary.json").read_text())["transfer"]["zero_shot"]
+    assert not list((root / "tiny_long").glob("+experiment=small_pretrain_fixed*"))
+    report = (tmp_path / "docs" / "study_tiny_long.md").read_text()
+    assert "It continues study `tiny`" in report
+    assert "| 2 | whole | all | 2 | " in report and " | 0.01 | " in report.split("Fine-tuning against its own start")[1]
+    # a setting changed (the learning rate) finds no run of the other study's to extend: it says which
+    # command to run first, and trains nothing
+    changed = variant(tmp_path, "tiny_changed", base=longer, name="tiny_changed",
+                      overrides=[*tiny["overrides"], "agent.lr=0.0005"])
+    capsys.readouterr()
+    assert main(["--config", str(changed), "--runs", str(root / "tiny_changed"), "--results",
+                 str(tmp_path / "results" / "tiny_changed"), "--docs", str(tmp_path / "docs")]) == 1
+    assert not list((root / "tiny_changed").glob("+experiment=small_baseline*"))
+    err = capsys.readouterr().err
+    assert "goal/scratch/seed=0: this study extends study tiny's finished run of the same settings" in err
+    assert "run `python -m trifinger_mj.study tiny --select 'goal/scratch/seed=0'` first" in err
+
+
+@pytest.mark.parametrize("value, message", [("no_such_study", "no study 'no_such_study'"),
+                                            ("../tiny", "must be another study's name"),
+                                            ("tiny", "cannot continue itself")])
+def test_a_bad_continues_fails_when_the_study_is_read(tmp_path, value, message):
+    with pytest.raises(ValueError, match=message):
+        load_study(variant(tmp_path, "tiny", continues=value))

@@ -20,6 +20,7 @@ TOP_KEYS = {
     "description": "one line on what the study is",
     "seeds": "list of seeds every condition runs",
     "more_seeds": "seeds added to some runs after a first look: seeds, runs (task/condition), alpha, registered",
+    "continues": "another study whose finished runs this one copies and extends to its budgets (its sources too)",
     "population": "true: one process per condition trains all seeds (population=K); false: one run per seed",
     "source_seed": "'same' (seed K fine-tunes from pre-training seed K) or a seed (all fine-tune from it)",
     "launcher": "the hydra/launcher option (local, slurm, ...) or null for Hydra's sequential one",
@@ -44,7 +45,8 @@ RESULTS_KEYS = {"bin_episodes": 4, "max_rows": 250}
 REPORT_KEYS = {"name": None, "baseline": "scratch", "window": 20, "late_from": 0.7, "ttt_of_baseline": 0.8,
                "early_fraction": 0.3, "drop_span": 5000, "relative_margin": 0.2, "metric": "fractional_success",
                "registered": None,  # when the endpoints were fixed, and what was seen before (the report says it)
-               "compare_with": None}  # another study whose exports each condition is set beside (Welch's t)
+               "compare_with": None,  # another study whose exports each condition is set beside (Welch's t)
+               "own_start_alpha": 0.05}  # the level of "fine-tuning against its own start" (more_seeds' for all)
 REPORT_FRACTIONS = ("late_from", "ttt_of_baseline", "early_fraction", "relative_margin")  # each in (0, 1]
 MORE_SEEDS_KEYS = ("seeds", "runs", "alpha", "registered")
 RATE_KEYS = {"steps_per_s": 230.0, "eval_steps_per_s": 1500.0, "population_speedup": 1.4, "startup_s": 10.0}
@@ -100,6 +102,7 @@ class Study:
     report: dict[str, Any]
     rate: dict[str, float]
     more_seeds: MoreSeeds | None = None
+    continues: str | None = None  # a study whose finished runs of the same folder this one extends
 
     def seeds_of(self, task: str, condition: str) -> list[int]:
         """The seeds a target-task condition runs: the study's, and more_seeds' where it names the run."""
@@ -268,13 +271,9 @@ def load_study(path: Path) -> Study:
         raise fail(f"{where}: report: baseline", f"{report['baseline']!r} is not a condition of this study")
     if report["registered"] is not None and not isinstance(report["registered"], str):
         raise fail(f"{where}: report: registered", f"must be a sentence or null, got {report['registered']!r}")
-    if report["compare_with"] is not None and (not isinstance(report["compare_with"], str)
-                                               or not re.fullmatch(r"[A-Za-z0-9_.-]+", report["compare_with"])):
-        raise fail(f"{where}: report: compare_with", f"must be another study's name or null, got "
-                   f"{report['compare_with']!r}")
-    if report["compare_with"] is not None and not study_path(report["compare_with"]).is_file():
-        raise fail(f"{where}: report: compare_with", f"no study {report['compare_with']!r}: "
-                   f"{study_path(report['compare_with'])} does not exist")
+    if report["compare_with"] is not None:
+        _other_study(report["compare_with"], f"{where}: report: compare_with")
+    _level(report["own_start_alpha"], f"{where}: report: own_start_alpha")
     for key in REPORT_FRACTIONS:
         value = report[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
@@ -307,7 +306,27 @@ def load_study(path: Path) -> Study:
         raise fail(f"{where}: source_seed", f"seed {source_seed} is not one of the study's seeds {seeds}")
     if raw.get("more_seeds") is not None:
         study.more_seeds = _more_seeds(raw["more_seeds"], study, f"{where}: more_seeds")
+    if raw.get("continues") is not None:
+        study.continues = _other_study(raw["continues"], f"{where}: continues")
+        if study.continues == study.name:
+            raise fail(f"{where}: continues", f"a study cannot continue itself ({study.name!r})")
     return study
+
+
+def _other_study(value: Any, where: str) -> str:
+    """The name of another study in conf/study/, checked."""
+    if not isinstance(value, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", value):
+        raise fail(where, f"must be another study's name, got {value!r}")
+    if not study_path(value).is_file():
+        raise fail(where, f"no study {value!r}: {study_path(value)} does not exist")
+    return value
+
+
+def _level(value: Any, where: str) -> float:
+    """A significance level: a number in (0, 0.05]."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 0.05:
+        raise fail(where, f"must be a significance level in (0, 0.05], got {value!r}")
+    return float(value)
 
 
 def _more_seeds(raw: Any, study: Study, where: str) -> MoreSeeds:
@@ -325,9 +344,7 @@ def _more_seeds(raw: Any, study: Study, where: str) -> MoreSeeds:
         if task not in study.tasks or cond is None or (cond.tasks is not None and task not in cond.tasks):
             raise fail(f"{where}: runs", f"{run!r} is not a task/condition this study runs (tasks: "
                        f"{', '.join(study.tasks)}; conditions: {', '.join(study.conditions)})")
-    alpha = spec.get("alpha", 0.05)
-    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not 0 < alpha <= 0.05:
-        raise fail(f"{where}: alpha", f"must be a significance level in (0, 0.05], got {alpha!r}")
+    alpha = _level(spec.get("alpha", 0.05), f"{where}: alpha")
     registered = spec.get("registered")
     if not isinstance(registered, str) or not registered.strip():
         raise fail(f"{where}: registered", "say when the seeds were added and what had been seen before "

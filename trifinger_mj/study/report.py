@@ -348,7 +348,10 @@ def setup_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData],
         + (f"seeds {study.more_seeds.seeds} too in {', '.join(study.more_seeds.runs)} (and their sources), "
            if study.more_seeds else "")
         + ("trained as populations" if study.population else "one run per seed")
-        + f"; {n_runs} finished runs exported to `{_rel(results_dir)}`.",
+        + f"; {n_runs} finished runs exported to `{_rel(results_dir)}`."
+        + (f" It continues study `{study.continues}`: each run here is that study's finished run of the same "
+           f"settings, copied and trained on to the budget below (the replay buffer, optimiser and learning-rate "
+           f"position carried on), and its sources are that study's." if study.continues else ""),
         "- Every run: `" + " ".join(study.overrides) + "` (the study's overrides, pre-training included)."
         if study.overrides else "- No study-wide overrides.",
     ]
@@ -446,10 +449,10 @@ def kept_lines(study: Study, tasks: dict[str, TaskData]) -> list[str]:
             values = data.endpoints.values[condition]
             gains = {s: values[s]["in"] - values[s]["jump"] for s in sorted(seeds)
                      if not math.isnan(values[s].get("in", math.nan)) and not math.isnan(values[s].get("jump", math.nan))}
-            groups = [("all", list(gains.values()), 0.05)]
+            groups = [("all", list(gains.values()), study.report["own_start_alpha"])]
             if more and f"{task}/{condition}" in more.runs:
-                groups = [("first look", [g for s, g in gains.items() if s in study.seeds], 0.05),
-                          ("added seeds", [g for s, g in gains.items() if s in more.seeds], 0.05),
+                groups = [("first look", [g for s, g in gains.items() if s in study.seeds], study.report["own_start_alpha"]),
+                          ("added seeds", [g for s, g in gains.items() if s in more.seeds], study.report["own_start_alpha"]),
                           ("all", list(gains.values()), more.alpha)]
             for name, group, alpha in groups:
                 if len(group) < 2:

@@ -7,6 +7,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -139,6 +140,9 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
             continue
         if finished(plan, run):
             continue
+        if plan.study.continues and (problem := start_from_base(plan, run)):
+            problems.append(f"{run.key}: {problem}")
+            continue
         if run.source is not None and not run_done(run.source) and run.source not in todo:
             problems.append(f"{run.key}: not started, its source {run.source.key} has not finished")
             continue
@@ -223,6 +227,27 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
                 problems.append(f"{run.key}: not finished (exit {code}); last lines of {log}:\n"
                                 + _tail(log, 8))
     return problems
+
+
+def start_from_base(plan: Plan, run: RunSpec) -> str | None:
+    """In a study that continues another: a run not started here begins as a copy of the other study's
+    finished run of the same folder (its checkpoints and replay buffer), which training then extends to this
+    study's budget; the sources are the other study's runs and are not trained here. Returns why the run
+    cannot start, or None."""
+    base = plan.study.continues
+    again = f"run `python -m trifinger_mj.study {base} --select '{run.key}'` first"
+    if run.phase == "pretrain":
+        return None if run_done(run) else f"a source of study {base}, which this study continues, not finished " \
+                                          f"in {run.run_dir}: {again}"
+    if run.run_dir.exists():
+        return None
+    origin = plan.base_run_dir(run)
+    if not (origin / "checkpoints" / "final.pt").is_file() or not (origin / "summary.json").is_file():
+        return (f"this study extends study {base}'s finished run of the same settings, and {origin} holds none "
+                f"(only a run of exactly these settings, total_steps aside, has this folder there): {again}")
+    shutil.copytree(origin, run.run_dir)
+    print(f"{run.key}: copied from {origin}; it goes on from {trained_steps(run):,} env steps", flush=True)
+    return None
 
 
 def _leave_out_runs_in_use(plan: Plan, todo: list[RunSpec]) -> list[str]:
