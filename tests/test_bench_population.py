@@ -32,3 +32,11 @@ def test_updates_in_a_run_start_at_learning_starts_at_the_configs_rate():
     config = dataclasses.replace(config, total_steps=2000,
                                  agent=dataclasses.replace(config.agent, learning_starts=256))
     assert bench.updates_in(config) == (2000 - 256) * config.agent.updates_per_step == 872
+
+
+def test_the_fit_recovers_a_known_shared_and_own_cost():
+    # per-member cost 0.6 / K + 1.5 (ms) at K = 1, 2, 4, 8: the fit gives both parts back
+    shared, own = bench.shared_and_own({k: 0.6 / k + 1.5 for k in (1, 2, 4, 8)})
+    assert shared == pytest.approx(0.6) and own == pytest.approx(1.5)
+    with pytest.raises(ValueError, match="two or more population sizes"):
+        bench.shared_and_own({4: 1.7})

@@ -119,12 +119,13 @@ def test_members_must_share_their_networks():
 
 
 def test_pendulum_is_learned_by_every_member():
-    """test_sac.test_learns_pendulum's set-up, as a population of four: 5000 env steps, 4000 updates each.
-    Seeds 0-3 reached -141 to -143 each (a single agent: about -140); random actions score -1200 to -1500.
-    As a population of two, seeds 0 and 1 gave one member at -461: four members make a steadier test."""
+    """test_sac.test_learns_pendulum's set-up, as a population of four: 7000 env steps, 6000 updates each.
+    Seeds 0-3 reached -140 to -145 each (a single agent: about -140); random actions score -1200 to -1500.
+    5000 steps is the edge of learning in this loop: there, seeds 0-3 ended at -654, -372, -141, -141, and
+    four single agents stepped alike at -146, -506, -143, -142 (2026-12-24)."""
     from test_sac import evaluate
 
-    members, steps = 4, 5000
+    members, steps = 4, 7000
     config = SACConfig(gamma=0.99, tau=0.01, lr=1e-3, batch_size=128, buffer_size=steps, hidden_sizes=(64, 64),
                        device="cpu")
     envs = [gym.make("Pendulum-v1") for _ in range(members)]

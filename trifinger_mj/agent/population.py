@@ -90,8 +90,10 @@ class StackedActor(SquashedGaussian):
 
 
 class StackedAdam:
-    """Adam (torch's formula, no weight decay) on tensors stacked on a member axis, with one step count and
-    one learning rate per member. A tensor may hold several rows per member (a twin critic holds two)."""
+    """Adam (torch's fused kernel, the one the one-agent SAC steps with; no weight decay) on tensors stacked on
+    a member axis, with one step count and one learning rate per member. A tensor may hold several rows per
+    member (a twin critic holds two). One kernel call per member, over that member's slices of every tensor:
+    a single pass over the weights, where the same formula written with foreach ops takes nine."""
 
     def __init__(self, params: Sequence[torch.Tensor], members: int, betas: tuple[float, float] = (0.9, 0.999),
                  eps: float = 1e-8) -> None:
@@ -103,31 +105,26 @@ class StackedAdam:
         self.exp_avg_sqs = [torch.zeros_like(p) for p in self.params]
         self.steps = torch.zeros(members, device=device)
         self.lr = torch.zeros(members, device=device)
-        # The member axis of each tensor as a broadcastable shape: [members * rows, 1, ...].
         self._rows = [p.shape[0] // members for p in self.params]
-        self._shapes = [(-1,) + (1,) * (p.ndim - 1) for p in self.params]
+        # Member k's slices, fixed views of the stacked tensors (its step count and rate too, which the kernel
+        # reads on the device: a captured CUDA graph replays them as they are then).
+        self._member_params = [self._slices(self.params, k) for k in range(members)]
+        self._member_avgs = [self._slices(self.exp_avgs, k) for k in range(members)]
+        self._member_avg_sqs = [self._slices(self.exp_avg_sqs, k) for k in range(members)]
+        self._member_steps = [[self.steps[k]] * len(self.params) for k in range(members)]
 
-    def _per_tensor(self, values: torch.Tensor) -> list[torch.Tensor]:
-        """A per-member [K] value as one broadcastable view per tensor."""
-        return [(values if rows == 1 else values.repeat_interleave(rows)).view(shape)
-                for rows, shape in zip(self._rows, self._shapes)]
+    def _slices(self, tensors: Sequence[torch.Tensor], k: int) -> list[torch.Tensor]:
+        return [t[k * rows:(k + 1) * rows] for t, rows in zip(tensors, self._rows)]
 
     @torch.no_grad()
     def step(self) -> None:
         beta1, beta2 = self.betas
         grads = [p.grad for p in self.params]
         self.steps += 1
-        step_size = self.lr / (1.0 - beta1**self.steps)
-        bias_correction2_sqrt = (1.0 - beta2**self.steps).sqrt()
-        torch._foreach_lerp_(self.exp_avgs, grads, 1.0 - beta1)
-        torch._foreach_mul_(self.exp_avg_sqs, beta2)
-        torch._foreach_addcmul_(self.exp_avg_sqs, grads, grads, value=1.0 - beta2)
-        denoms = torch._foreach_sqrt(self.exp_avg_sqs)
-        torch._foreach_div_(denoms, self._per_tensor(bias_correction2_sqrt))
-        torch._foreach_add_(denoms, self.eps)
-        steps = torch._foreach_mul(self.exp_avgs, self._per_tensor(step_size))
-        torch._foreach_div_(steps, denoms)
-        torch._foreach_sub_(self.params, steps)
+        for k in range(self.members):
+            torch._fused_adam_(self._member_params[k], self._slices(grads, k), self._member_avgs[k],
+                               self._member_avg_sqs[k], [], self._member_steps[k], lr=self.lr[k], beta1=beta1,
+                               beta2=beta2, weight_decay=0.0, eps=self.eps, amsgrad=False, maximize=False)
 
     @torch.no_grad()
     def load_member(self, k: int, optimizer: torch.optim.Adam, member_params: Sequence[torch.Tensor],

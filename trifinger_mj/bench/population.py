@@ -14,6 +14,11 @@ A second table splits that ratio in two: the gradient update alone (one agent's 
 member, timed on random batches, alternating in the same rounds) and everything else a member's env step
 costs (the env, acting, the replay buffer, the loop: the run's wall time less its updates, per env step).
 The whole ratio lies between the two, weighted by their shares of the time.
+
+A third table (with two or more sizes K) fits each part's cost per member as shared / K + own: what the
+members share (Python and dispatch, paid once per population step) and what each costs alone however many
+there are (its arithmetic). `own` bounds the ratio: as K grows it tends to single / own, the most this
+machine's population can give per member at these network sizes.
 """
 
 from __future__ import annotations
@@ -82,6 +87,17 @@ def updates_in(config: TrainConfig) -> float:
     return max(config.total_steps - config.agent.learning_starts, 0) * config.agent.updates_per_step
 
 
+def shared_and_own(per_member: dict[int, float]) -> tuple[float, float]:
+    """Least squares of per-member cost t(K) = shared / K + own over the measured sizes K (two or more)."""
+    xs, ys = [1.0 / k for k in per_member], list(per_member.values())
+    n, mean_x, mean_y = len(xs), sum(xs) / len(xs), sum(ys) / len(ys)
+    spread = sum((x - mean_x) ** 2 for x in xs)
+    if n < 2 or spread == 0:
+        raise ValueError(f"the fit needs two or more population sizes, got {sorted(per_member)}")
+    shared = sum((x - mean_x) * (y - mean_y) for x, y in zip(xs, ys)) / spread
+    return shared, mean_y - shared * mean_x
+
+
 def _ints(text: str) -> list[int]:
     values = [int(v) for v in text.split(",")]
     if not values or min(values) < 1:
@@ -130,15 +146,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("| agent | threads | K | update: single ms | population ms per member | ratio | rest per env step: "
           "single ms | population ms per member | ratio |")
     print("|---|---|---|---|---|---|---|---|---|")
+    fits = []
     for agent, threads, config, best, best_update in splits:
         updates = updates_in(config)
         rest_single = (best[0] - updates * best_update[0]) / args.steps
+        update_costs, rest_costs = {}, {}
         for members in args.members:
             per_member_update = best_update[members] / members
             rest = (best[members] - updates * best_update[members]) / (members * args.steps)
+            update_costs[members], rest_costs[members] = per_member_update, rest
             print(f"| {agent} | {threads} | {members} | {best_update[0] * 1e3:.2f} | {per_member_update * 1e3:.2f} | "
                   f"{best_update[0] / per_member_update:.2f}x | {rest_single * 1e3:.2f} | {rest * 1e3:.2f} | "
                   f"{rest_single / rest:.2f}x |", flush=True)
+        fits.append((agent, threads, updates / args.steps, best_update[0], rest_single, update_costs, rest_costs))
+    if len(args.members) < 2:
+        return 0
+    print("\nEach part's cost per member fitted as shared / K + own over the K above (ms), and the ratio it tends "
+          "to as K grows: single / own, per env step (the update's share at the run's updates per env step)\n")
+    print("| agent | threads | update: shared | own | ceiling | rest: shared | own | ceiling | env step ceiling |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for agent, threads, per_step, update_single, rest_single, update_costs, rest_costs in fits:
+        (update_shared, update_own), (rest_shared, rest_own) = shared_and_own(update_costs), shared_and_own(rest_costs)
+        whole = (per_step * update_single + rest_single) / (per_step * update_own + rest_own)
+        print(f"| {agent} | {threads} | {update_shared * 1e3:.2f} | {update_own * 1e3:.2f} | "
+              f"{update_single / update_own:.2f}x | {rest_shared * 1e3:.3f} | {rest_own * 1e3:.3f} | "
+              f"{rest_single / rest_own:.2f}x | {whole:.2f}x |", flush=True)
     return 0
 
 
