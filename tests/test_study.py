@@ -754,6 +754,9 @@ def test_a_continuing_study_extends_copies_of_the_other_studys_runs_and_leaves_t
             assert summary["transfer"]["zero_shot"] == \
                 json.loads((was.run_dir / "summary.json").read_text())["transfer"]["zero_shot"]
     assert not list((root / "tiny_long").glob("+experiment=small_pretrain_fixed*"))
+    # the sources' summaries and evaluations are reported here; their networks are exported with study tiny's
+    assert not list((tmp_path / "results" / "tiny_long").rglob("transfer.pt"))
+    assert (tmp_path / "results" / "tiny_long" / "pretrain" / "fixed" / "seed=0" / "eval" / "results.json").is_file()
     report = (tmp_path / "docs" / "study_tiny_long.md").read_text()
     assert "It continues study `tiny`" in report
     assert "| 2 | whole | all | 2 | " in report and " | 0.01 | " in report.split("Fine-tuning against its own start")[1]

@@ -63,7 +63,8 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
     """Copy a finished run's small summaries to results/<study>/<group>/<condition>/seed=K/; True if anything
     changed. The binned curve is what `analyze` and the report read in place of episodes.csv. A pre-training
     run also exports its final networks (transfer.pt, without optimizer state), so that a fine-tuning
-    condition can be rerun from the study's own source agents on a fresh clone."""
+    condition can be rerun from the study's own source agents on a fresh clone (not in a study that continues
+    another: its sources are that study's, exported there)."""
     from trifinger_mj.agent.checkpoint import read_extra, save_parts
 
     out = plan.results_dir / run.export_key
@@ -76,7 +77,7 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
     exported_eval = out / "eval" / "results.json"
     same_summary = (out / "summary.json").exists() and (out / "summary.json").read_bytes() == summary
     changed = False
-    if run.phase == "pretrain" and not (transfer.exists() and same_summary):
+    if run.phase == "pretrain" and not plan.study.continues and not (transfer.exists() and same_summary):
         save_parts(final, transfer, extra=_portable_object(read_extra(final)))
         changed = True
     if not evaluated and (out / "eval").exists():
