@@ -8,8 +8,8 @@ matrix product, and one population update costs less than K single ones (docs/be
 The one-agent `SAC` is the reference and the interface to everything else: `Population(agents)` stacks K
 of them, and `copy_member_to(k, agent)` writes member k back into one, so checkpoints, evaluation and
 transfer use the one-agent code unchanged. The losses are sac.py's, one per member, summed so that each
-member's gradient is what it would be alone. Adam is written out here (torch's formula) because each
-member keeps its own step count and learning rate.
+member's gradient is what it would be alone. Each member keeps its own Adam step count and learning rate:
+StackedAdam runs torch's fused Adam kernel once per member, over its slices of the stacked tensors.
 """
 
 from __future__ import annotations
