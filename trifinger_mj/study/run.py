@@ -245,7 +245,10 @@ def start_from_base(plan: Plan, run: RunSpec) -> str | None:
     if not (origin / "checkpoints" / "final.pt").is_file() or not (origin / "summary.json").is_file():
         return (f"this study extends study {base}'s finished run of the same settings, and {origin} holds none "
                 f"(only a run of exactly these settings, total_steps aside, has this folder there): {again}")
-    shutil.copytree(origin, run.run_dir)
+    partial = run.run_dir.with_name(run.run_dir.name + ".copying")  # a copy cut short is never a run folder
+    shutil.rmtree(partial, ignore_errors=True)
+    shutil.copytree(origin, partial)
+    partial.rename(run.run_dir)
     print(f"{run.key}: copied from {origin}; it goes on from {trained_steps(run):,} env steps", flush=True)
     return None
 
