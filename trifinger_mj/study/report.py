@@ -449,10 +449,11 @@ def kept_lines(study: Study, tasks: dict[str, TaskData]) -> list[str]:
             values = data.endpoints.values[condition]
             gains = {s: values[s]["in"] - values[s]["jump"] for s in sorted(seeds)
                      if not math.isnan(values[s].get("in", math.nan)) and not math.isnan(values[s].get("jump", math.nan))}
-            groups = [("all", list(gains.values()), study.report["own_start_alpha"])]
+            level = study.report["own_start_alpha"]
+            groups = [("all", list(gains.values()), level)]
             if more and f"{task}/{condition}" in more.runs:
-                groups = [("first look", [g for s, g in gains.items() if s in study.seeds], study.report["own_start_alpha"]),
-                          ("added seeds", [g for s, g in gains.items() if s in more.seeds], study.report["own_start_alpha"]),
+                groups = [("first look", [g for s, g in gains.items() if s in study.seeds], level),
+                          ("added seeds", [g for s, g in gains.items() if s in more.seeds], level),
                           ("all", list(gains.values()), more.alpha)]
             for name, group, alpha in groups:
                 if len(group) < 2:
