@@ -7,6 +7,7 @@ import pytest
 from trifinger_mj.sim import FLOOR_HEIGHT, TriFingerSim
 from trifinger_mj.task import (
     PUSH_REWARDS,
+    GraspReward,
     GraspTask,
     PushReward,
     PushTask,
@@ -159,3 +160,9 @@ def test_make_task_errors():
         make_task("lift")
     with pytest.raises(ValueError, match="unknown push reward 'dense'"):
         make_task("push", "dense")
+    with pytest.raises(ValueError, match=r"unknown grasp reward 'dense'; allowed: \['paper', 'still_100x'"):
+        make_task("grasp", "dense")
+    with pytest.raises(ValueError, match="grasp task needs GraspReward weights"):
+        make_task("grasp", PUSH_REWARDS["paper"])
+    assert make_task("grasp", "still_10x").weights == GraspReward(block_motion=2500.0)
+    assert make_task("grasp").weights == GraspReward()

@@ -63,7 +63,8 @@ class TriFingerEnv(gym.Env):
 
     Args:
         task: "push" or "grasp" (the paper's pre-training task, Eqn 3).
-        reward: push reward preset ("paper" = Eqn 2, "causalworld", "causalworld_sac") or PushReward weights.
+        reward: a preset of the task's reward or its weights: push "paper" (Eqn 2), "causalworld",
+            "causalworld_sac" or PushReward; grasp "paper" (Eqn 3), "still_10x", "still_100x" or GraspReward.
         skip_frame: physics steps (4 ms each) per env step; 10 gives CausalWorld's 25 Hz.
         episode_seconds: simulated seconds per episode (10 in CausalWorld).
         max_target_step: if set, each joint target moves at most this many rad per env step (not

@@ -18,7 +18,8 @@ from trifinger_mj.sim import REST_JOINT_POSITIONS
 from trifinger_mj.task import GRASP_MAX_DISPLACEMENT, LIFT_HEIGHT, goal_distance, relative_angle
 
 Policy = Callable[[np.ndarray], np.ndarray]
-GRASP_MEASURES = ("grasp_success", "tips_on_block", "enclosed_share", "lift_seconds", "lift_max", "block_displacement")
+GRASP_MEASURES = ("grasp_success", "tips_on_block", "enclosed_share", "lift_seconds", "lift_max", "block_displacement",
+                  "block_path", "return_distance", "return_block_motion", "return_approach")
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,8 @@ def run_episode(policy: Policy, env: TriFingerEnv, seed: int, start_pose: np.nda
     obs, info = env.reset(seed=seed, options=options)
     total, fractional_sum, steps, done = 0.0, 0.0, 0, False
     enclosed_steps, lifted_steps, lift_max = 0, 0, 0.0  # the grasp task's measures (GraspTask.measures)
+    block_path, term_sums = 0.0, {}  # the block's path length and the return of each reward term
+    block_before = env.sim.block_position.copy()
     if on_step is not None:
         on_step(episode, 0)
     while not done:
@@ -85,6 +88,10 @@ def run_episode(policy: Policy, env: TriFingerEnv, seed: int, start_pose: np.nda
             enclosed_steps += info["tips_on_block"] == 3
             lifted_steps += info["block_lift"] > LIFT_HEIGHT
             lift_max = max(lift_max, info["block_lift"])
+            block_path += float(np.linalg.norm(env.sim.block_position - block_before))
+            block_before[:] = env.sim.block_position
+            for name in ("distance", "block_motion", "approach"):
+                term_sums[name] = term_sums.get(name, 0.0) + info[f"reward_{name}"]
         if trace is not None:
             trace.append({"episode": episode, "step": steps, **trace_row(env, steps, reward, info)})
         if on_step is not None:
@@ -104,6 +111,8 @@ def run_episode(policy: Policy, env: TriFingerEnv, seed: int, start_pose: np.nda
             "lift_seconds": lifted_steps * env.dt,
             "lift_max": lift_max,
             "block_displacement": info["block_displacement"],
+            "block_path": block_path,
+            **{f"return_{name}": value for name, value in term_sums.items()},
         })
     return row
 

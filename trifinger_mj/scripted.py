@@ -1,11 +1,14 @@
-"""python -m trifinger_mj.scripted [--speed 0.1] [--episodes 100] [--joint-noise 0.02]
+"""python -m trifinger_mj.scripted [--task push|grasp] [--speed 0.1] [--episodes 100] [--joint-noise 0.02]
 
-A scripted push, not a learner: a reference for what the simulated robot can do. Two fingertips go behind
-the block, come down, and push it along the line to the goal at a set speed, slowing to stop at the goal;
-the third finger stays home. Joint targets come from damped-least-squares inverse kinematics on the
-fingertip sites, rate-limited so that the motors stay off their torque limits. It reads the simulator's
-state directly (block and goal positions), so it is privileged, and it is written for the fixed task (block
-face square to the push, no yaw to correct). docs/learning.md compares it with the learned strikes.
+Scripted policies, not learners: references for what the simulated robot can do, and for what a reward
+pays. The push: two fingertips go behind the block, come down, and push it along the line to the goal at a
+set speed, slowing to stop at the goal; the third finger stays home (docs/learning.md compares it with the
+learned strikes). The grasp: each fingertip goes to a stand-off point outside the block face that faces it,
+at the block's mid-height, then in to the face (or a set gap from it), and holds there, so the block stays where
+it is (docs/transfer.md scores it with Eqn 3 beside the learned grasp sources). Joint targets come from
+damped-least-squares inverse kinematics on the fingertip sites, rate-limited so that the motors stay off
+their torque limits. Both read the simulator's state directly, so they are privileged, and both are written
+for the fixed task (no yaw to correct).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import numpy as np
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import run_episodes, summarize
 from trifinger_mj.sim import FINGER_ANGLES, REST_JOINT_POSITIONS, joint_targets_to_normalized
+from trifinger_mj.task import TOUCH_DISTANCE
 
 APPROACH_SECONDS = 0.6  # fingertips to above the block's back
 DESCEND_SECONDS = 0.4  # then down to pushing height
@@ -29,6 +33,23 @@ PUSH_START_GAP = 0.012  # m between the block's back face and the fingertip cent
 TIP_GAP = 0.009  # the same at the end of the push
 MAX_JOINT_STEP = 0.03  # rad per control step: keeps each target within the motors' unsaturated range
 DAMPING = 1e-4  # of the damped least squares
+GRASP_APPROACH_SECONDS = 0.2  # fingertips towards their stand-off points (the rate limit sets the pace)
+GRASP_CLOSE_SECONDS = 0.1  # then in to the faces
+STAND_OFF = 0.03  # m outside the face, along its normal, while approaching
+TIP_RADIUS = 0.0095  # m, the fingertip sphere
+
+
+def _ik_step(sim, jacobian: np.ndarray, site: int, finger: int, goal: np.ndarray, targets: np.ndarray) -> None:
+    """Move finger `finger`'s joint targets one rate-limited damped-least-squares step towards `goal`."""
+    joints = slice(3 * finger, 3 * finger + 3)
+    mujoco.mj_jacSite(sim.model, sim.data, jacobian, None, site)
+    j = jacobian[:, joints]
+    error = goal - sim.fingertip_positions[finger]
+    step = j.T @ np.linalg.solve(j @ j.T + DAMPING * np.eye(3), error)
+    q = sim.joint_positions[joints]
+    # Half of the previous target's lead is kept: it holds the fingertip against gravity and the block.
+    lead = targets[joints] - q
+    targets[joints] = q + np.clip(step, -MAX_JOINT_STEP, MAX_JOINT_STEP) + 0.5 * lead
 
 
 class ScriptedPush:
@@ -74,21 +95,62 @@ class ScriptedPush:
             self._plan()
         time = sim.data.time
         for finger, offset in self._offsets.items():
-            joints = slice(3 * finger, 3 * finger + 3)
-            mujoco.mj_jacSite(sim.model, sim.data, self._jacobian, None, self._tips[finger])
-            jacobian = self._jacobian[:, joints]
-            error = self._tip_goal(offset, time) - sim.fingertip_positions[finger]
-            step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + DAMPING * np.eye(3), error)
-            q = sim.joint_positions[joints]
-            # Half of the previous target's lead is kept: it holds the fingertip against gravity and the block.
-            lead = self._targets[joints] - q
-            self._targets[joints] = q + np.clip(step, -MAX_JOINT_STEP, MAX_JOINT_STEP) + 0.5 * lead
+            _ik_step(sim, self._jacobian, self._tips[finger], finger, self._tip_goal(offset, time), self._targets)
+        return joint_targets_to_normalized(self._targets)
+
+
+class ScriptedGrasp:
+    """A still grasp for a `TriFingerEnv`: every fingertip `gap` m from the block face that faces it."""
+
+    def __init__(self, env: TriFingerEnv, gap: float = 0.0) -> None:
+        if not 0 <= gap <= TOUCH_DISTANCE - TIP_RADIUS:
+            raise ValueError(f"gap must be within [0, {TOUCH_DISTANCE - TIP_RADIUS:.4f}] m (a fingertip that "
+                             f"touches the block by GraspTask.measures), got {gap}")
+        self.env, self.gap = env, gap
+        self._jacobian = np.zeros((3, env.sim.model.nv))
+        self._tips = [env.sim.model.site(f"fingertip_{a}").id for a in FINGER_ANGLES]
+
+    def _plan(self) -> None:
+        """At an episode's first step: for each fingertip, the face nearest its direction from the block, the
+        point on it along that direction (kept a tip radius inside its edges), and the gap's normal offset."""
+        sim = self.env.sim
+        centre, rotation, half = sim.block_position.copy(), sim.block_rotation.copy(), sim.block_size / 2
+        self._faces, self._normals = [], []
+        for tip in sim.fingertip_positions:
+            direction = rotation.T @ (tip - centre)
+            direction[2] = 0.0  # in the block's horizontal plane, at its mid-height
+            axis = int(np.argmax(np.abs(direction[:2])))
+            normal = np.zeros(3)
+            normal[axis] = np.sign(direction[axis])
+            on_face = direction * half[axis] / abs(direction[axis])
+            other = 1 - axis
+            on_face[other] = np.clip(on_face[other], -half[other] + TIP_RADIUS, half[other] - TIP_RADIUS)
+            self._faces.append(centre + rotation @ on_face)
+            self._normals.append(rotation @ normal)
+        self._targets = sim.joint_positions.copy()
+
+    def _tip_goal(self, finger: int, time: float) -> np.ndarray:
+        """Where fingertip `finger` should be `time` s into the episode: out at the stand-off, then in."""
+        closing = np.clip((time - GRASP_APPROACH_SECONDS) / GRASP_CLOSE_SECONDS, 0.0, 1.0)
+        clearance = TIP_RADIUS + self.gap + (1.0 - closing) * STAND_OFF
+        return self._faces[finger] + clearance * self._normals[finger]
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        sim = self.env.sim
+        if sim.data.time == 0.0:
+            self._plan()
+        for finger in range(3):
+            _ik_step(sim, self._jacobian, self._tips[finger], finger, self._tip_goal(finger, sim.data.time),
+                     self._targets)
         return joint_targets_to_normalized(self._targets)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m trifinger_mj.scripted", description=__doc__.split("\n")[2])
+    parser.add_argument("--task", choices=("push", "grasp"), default="push")
     parser.add_argument("--speed", type=float, default=0.1, help="push speed in m/s (default 0.1)")
+    parser.add_argument("--gap", type=float, default=0.0, help="grasp: fingertip to face, m (default 0)")
+    parser.add_argument("--reward", default="paper", help="grasp: the reward preset that scores it (default paper)")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=20_000, help="first episode's seed (default 20000)")
     parser.add_argument("--joint-noise", type=float, default=0.02, help="start-pose noise in rad (default 0.02)")
@@ -97,14 +159,31 @@ def main(argv: list[str] | None = None) -> int:
     if args.speed <= 0 or args.episodes < 1 or args.joint_noise < 0 or args.episode_seconds <= 0:
         parser.error(f"need --speed > 0, --episodes >= 1, --joint-noise >= 0 and --episode-seconds > 0; got "
                      f"{args.speed}, {args.episodes}, {args.joint_noise}, {args.episode_seconds}")
-    env = TriFingerEnv(task="push", reward="paper", intervention_space="paper",
-                       episode_seconds=args.episode_seconds)
-    rows = run_episodes(ScriptedPush(env, args.speed), env, args.episodes, args.seed, args.joint_noise)
-    r = summarize(rows)
-    print(f"scripted push at {args.speed:g} m/s, fixed task, {args.episodes} episodes from seed {args.seed}, "
-          f"start-pose noise {args.joint_noise:g} rad: fractional success {r['fractional_success_mean']:.3f} +- "
-          f"{r['fractional_success_std']:.3f} (episode mean {r['mean_fractional_success_mean']:.3f}), success rate "
-          f"{r['success_mean']:.2f}, return {r['return_mean']:.1f}")
+    try:
+        if args.task == "push":
+            env = TriFingerEnv(task="push", reward="paper", intervention_space="paper",
+                               episode_seconds=args.episode_seconds)
+            policy = ScriptedPush(env, args.speed)
+        else:  # the grasp sources' task: the fixed push's start (conf/task/grasp.yaml)
+            env = TriFingerEnv(task="grasp", reward=args.reward, intervention_space="paper",
+                               distribution="paper_fixed", episode_seconds=args.episode_seconds)
+            policy = ScriptedGrasp(env, args.gap)
+    except ValueError as error:
+        parser.error(str(error))
+    r = summarize(run_episodes(policy, env, args.episodes, args.seed, args.joint_noise))
+    start = f"{args.episodes} episodes from seed {args.seed}, start-pose noise {args.joint_noise:g} rad"
+    if args.task == "push":
+        print(f"scripted push at {args.speed:g} m/s, fixed task, {start}: fractional success "
+              f"{r['fractional_success_mean']:.3f} +- {r['fractional_success_std']:.3f} (episode mean "
+              f"{r['mean_fractional_success_mean']:.3f}), success rate {r['success_mean']:.2f}, return "
+              f"{r['return_mean']:.1f}")
+    else:
+        print(f"scripted still grasp, gap {args.gap * 1000:g} mm, {start}: grasp success {r['grasp_success_mean']:.2f}, "
+              f"{r['tips_on_block_mean']:.2f} fingertips on the block at the end, all three on it "
+              f"{r['enclosed_share_mean']:.0%} of the steps, block moved {100 * r['block_displacement_mean']:.2f} cm "
+              f"(path {100 * r['block_path_mean']:.2f} cm); {args.reward} reward: return {r['return_mean']:.2f} = "
+              f"distance {r['return_distance_mean']:.2f} + block motion {r['return_block_motion_mean']:.3f} + "
+              f"approach {r['return_approach_mean']:.2f}")
     return 0
 
 

@@ -166,6 +166,16 @@ class GraspReward:
     approach: float = 750.0
 
 
+# Eqn 3 as printed, and two variants that pay more for a still block. Over a 5 s episode Eqn 3's distance term
+# is about 12,500 x the mean tip distance and its motion term 250 x the block's path, so pushing the block
+# 5 cm costs what 1 mm less tip distance earns (docs/transfer.md, "What Eqn 3 pays for").
+GRASP_REWARDS = {
+    "paper": GraspReward(),
+    "still_10x": GraspReward(block_motion=2_500.0),
+    "still_100x": GraspReward(block_motion=25_000.0),
+}
+
+
 class PushTask:
     """Push the block onto the goal. The "previous" values reset at every episode start only."""
 
@@ -299,7 +309,7 @@ def relative_angle(sim: TriFingerSim) -> float:
 
 
 def make_task(name: str, reward: str | PushReward | GraspReward | None = None) -> PushTask | GraspTask:
-    """A task by name ("push" or "grasp"); `reward` names a push reward preset or passes weights."""
+    """A task by name ("push" or "grasp"); `reward` names a reward preset of that task or passes weights."""
     if name == "push":
         if reward is None or isinstance(reward, str):
             preset = reward or "paper"
@@ -310,7 +320,12 @@ def make_task(name: str, reward: str | PushReward | GraspReward | None = None) -
             raise ValueError(f"push task needs PushReward weights, got {reward!r}")
         return PushTask(reward)
     if name == "grasp":
-        if reward is not None and not isinstance(reward, GraspReward):
-            raise ValueError(f"grasp task needs GraspReward weights or None, got {reward!r}")
-        return GraspTask(reward or GraspReward())
+        if reward is None or isinstance(reward, str):
+            preset = reward or "paper"
+            if preset not in GRASP_REWARDS:
+                raise ValueError(f"unknown grasp reward {preset!r}; allowed: {sorted(GRASP_REWARDS)}")
+            return GraspTask(GRASP_REWARDS[preset])
+        if not isinstance(reward, GraspReward):
+            raise ValueError(f"grasp task needs GraspReward weights, got {reward!r}")
+        return GraspTask(reward)
     raise ValueError(f"unknown task {name!r}; allowed: ['grasp', 'push']")
