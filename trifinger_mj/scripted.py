@@ -3,9 +3,9 @@
 Scripted policies, not learners: references for what the simulated robot can do, and for what a reward
 pays. The push: two fingertips go behind the block, come down, and push it along the line to the goal at a
 set speed, slowing to stop at the goal; the third finger stays home (docs/learning.md compares it with the
-learned strikes). The grasp: each fingertip goes to a stand-off point outside the block face that faces it,
-at the block's mid-height, then in to the face (or a set gap from it), and holds there, so the block stays where
-it is (docs/transfer.md scores it with Eqn 3 beside the learned grasp sources). Joint targets come from
+learned strikes). The grasp: each fingertip goes to a stand-off point outside the centre of the block face
+that faces it, then in to the face (or a set gap from it), and holds there, so the block stays where it is
+(docs/transfer.md scores it with Eqn 3 beside the learned grasp sources). Joint targets come from
 damped-least-squares inverse kinematics on the fingertip sites, rate-limited so that the motors stay off
 their torque limits. Both read the simulator's state directly, so they are privileged, and both are written
 for the fixed task (no yaw to correct).
@@ -111,21 +111,17 @@ class ScriptedGrasp:
         self._tips = [env.sim.model.site(f"fingertip_{a}").id for a in FINGER_ANGLES]
 
     def _plan(self) -> None:
-        """At an episode's first step: for each fingertip, the face nearest its direction from the block, the
-        point on it along that direction (kept a tip radius inside its edges), and the gap's normal offset."""
+        """At an episode's first step: for each fingertip, the centre of the side face nearest its direction
+        from the block (the point of that face nearest the block's centre, which Eqn 3's distance pays for)."""
         sim = self.env.sim
         centre, rotation, half = sim.block_position.copy(), sim.block_rotation.copy(), sim.block_size / 2
         self._faces, self._normals = [], []
         for tip in sim.fingertip_positions:
             direction = rotation.T @ (tip - centre)
-            direction[2] = 0.0  # in the block's horizontal plane, at its mid-height
             axis = int(np.argmax(np.abs(direction[:2])))
             normal = np.zeros(3)
             normal[axis] = np.sign(direction[axis])
-            on_face = direction * half[axis] / abs(direction[axis])
-            other = 1 - axis
-            on_face[other] = np.clip(on_face[other], -half[other] + TIP_RADIUS, half[other] - TIP_RADIUS)
-            self._faces.append(centre + rotation @ on_face)
+            self._faces.append(centre + rotation @ (normal * half[axis]))
             self._normals.append(rotation @ normal)
         self._targets = sim.joint_positions.copy()
 
