@@ -9,6 +9,7 @@ import csv
 import dataclasses
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -771,6 +772,51 @@ def test_a_continuing_study_extends_copies_of_the_other_studys_runs_and_leaves_t
     err = capsys.readouterr().err
     assert "goal/scratch/seed=0: this study extends study tiny's finished run of the same settings" in err
     assert "run `python -m trifinger_mj.study tiny --select 'goal/scratch/seed=0'` first" in err
+
+
+def test_a_continuing_study_trains_its_new_runs_and_copies_the_rest(tmp_path):
+    root = tmp_path / "study"
+    assert main(["tiny", "--runs", str(root / "tiny"), "--results", str(tmp_path / "results" / "tiny"),
+                 "--docs", str(tmp_path / "docs")]) == 0
+    base = build_plan(load_study(TINY), root / "tiny", tmp_path / "results" / "tiny", tmp_path / "docs")
+    before = files_under(root / "tiny")
+    tiny = yaml.safe_load(TINY.read_text())
+    # A source of other settings (a shorter pre-training), the condition that fine-tunes from it, and the
+    # rest (scratch) as the other study's, at the same budget: copied, nothing trained.
+    other = variant(tmp_path, "tiny_src", name="tiny_src", continues="tiny",
+                    new_runs=["pretrain/fixed", "goal/whole"],
+                    pretrain={"fixed": {**tiny["pretrain"]["fixed"], "total_steps": 100}},
+                    report={**tiny["report"], "name": "study_tiny_src"})
+    dirs_here = ["--runs", str(root / "tiny_src"), "--results", str(tmp_path / "results" / "tiny_src"),
+                 "--docs", str(tmp_path / "docs")]
+    assert main(["--config", str(other), *dirs_here]) == 0
+    assert files_under(root / "tiny") == before
+    plan = build_plan(load_study(other), root / "tiny_src", tmp_path / "results" / "tiny_src", tmp_path / "docs")
+    for run, was in zip(plan.runs, base.runs):
+        assert run.run_dir.is_relative_to(root / "tiny_src") and eval_state(plan, run) == "done"
+        summary = json.loads((run.run_dir / "summary.json").read_text())
+        if run.condition == "scratch":  # a copy of the other study's finished run
+            assert (run.run_dir / "episodes.csv").read_bytes() == (was.run_dir / "episodes.csv").read_bytes()
+        elif run.phase == "pretrain":  # this study's own source, trained here and exported
+            assert summary["env_steps"] == 100
+            assert (tmp_path / "results" / "tiny_src" / run.export_key / "transfer.pt").is_file()
+        else:  # fine-tuned here from it
+            assert summary["transfer"]["checkpoint"].startswith(str(run.source.run_dir))
+            assert run.run_dir.parent.name != was.run_dir.parent.name  # its source is in its folder's name
+    report = (tmp_path / "docs" / "study_tiny_src.md").read_text()
+    assert "except `pretrain/fixed`, `goal/whole`, trained here." in report
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"new_runs": ["goal/whole"]}, "new_runs: needs continues"),
+    ({"continues": "tiny", "new_runs": ["goal/policy"]}, "'goal/policy' is not a run of this study; allowed: "
+                                                         "pretrain/fixed, goal/scratch, goal/whole"),
+    ({"continues": "tiny", "new_runs": ["pretrain/fixed"]}, "goal/whole fine-tunes from the new source "
+                                                            "pretrain/fixed, so it cannot be a copy"),
+])
+def test_bad_new_runs_fail_when_the_study_is_read(tmp_path, changes, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        load_study(variant(tmp_path, "tiny_new", name="tiny_new", **changes))
 
 
 @pytest.mark.parametrize("value, message", [("no_such_study", "no study 'no_such_study'"),

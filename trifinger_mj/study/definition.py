@@ -21,6 +21,7 @@ TOP_KEYS = {
     "seeds": "list of seeds every condition runs",
     "more_seeds": "seeds added to some runs after a first look: seeds, runs (task/condition), alpha, registered",
     "continues": "another study whose finished runs this one copies and extends to its budgets (its sources too)",
+    "new_runs": "with continues: the runs trained here, not copied (pretrain/NAME or TASK/CONDITION)",
     "population": "true: one process per condition trains all seeds (population=K); false: one run per seed",
     "source_seed": "'same' (seed K fine-tunes from pre-training seed K) or a seed (all fine-tune from it)",
     "launcher": "the hydra/launcher option (local, slurm, ...) or null for Hydra's sequential one",
@@ -103,6 +104,11 @@ class Study:
     rate: dict[str, float]
     more_seeds: MoreSeeds | None = None
     continues: str | None = None  # a study whose finished runs of the same folder this one extends
+    new_runs: list[str] = field(default_factory=list)  # with continues: pretrain/NAME, TASK/CONDITION trained here
+
+    def inherits(self, group: str, condition: str) -> bool:
+        """Whether the runs of `group` (pretrain or a task) / `condition` start from the continued study's."""
+        return self.continues is not None and f"{group}/{condition}" not in self.new_runs
 
     def seeds_of(self, task: str, condition: str) -> list[int]:
         """The seeds a target-task condition runs: the study's, and more_seeds' where it names the run."""
@@ -310,7 +316,29 @@ def load_study(path: Path) -> Study:
         study.continues = _other_study(raw["continues"], f"{where}: continues")
         if study.continues == study.name:
             raise fail(f"{where}: continues", f"a study cannot continue itself ({study.name!r})")
+    if raw.get("new_runs") is not None:
+        study.new_runs = _new_runs(raw["new_runs"], study, f"{where}: new_runs")
     return study
+
+
+def _new_runs(value: Any, study: Study, where: str) -> list[str]:
+    """The runs a continuing study trains itself, checked: each names one of its pre-training runs or a
+    condition on a task it runs, and a condition whose source is new is new on every task it runs."""
+    if study.continues is None:
+        raise fail(where, "needs continues: the runs of a study that continues none are all its own")
+    runs = _string_list(value, where)
+    known = [f"pretrain/{name}" for name in study.pretrain] + [
+        f"{task}/{name}" for name, cond in study.conditions.items() for task in (cond.tasks or study.tasks)]
+    for entry in runs:
+        if entry not in known:
+            raise fail(where, f"{entry!r} is not a run of this study; allowed: {', '.join(known)}")
+    for name, cond in study.conditions.items():
+        if cond.source is not None and f"pretrain/{cond.source}" in runs:
+            for task in cond.tasks or study.tasks:
+                if f"{task}/{name}" not in runs:
+                    raise fail(where, f"{task}/{name} fine-tunes from the new source pretrain/{cond.source}, so "
+                                      f"it cannot be a copy of study {study.continues}'s: add it")
+    return runs
 
 
 def _other_study(value: Any, where: str) -> str:

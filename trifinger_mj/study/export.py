@@ -77,7 +77,8 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
     exported_eval = out / "eval" / "results.json"
     same_summary = (out / "summary.json").exists() and (out / "summary.json").read_bytes() == summary
     changed = False
-    if run.phase == "pretrain" and not plan.study.continues and not (transfer.exists() and same_summary):
+    own_source = run.phase == "pretrain" and not plan.study.inherits(run.group, run.condition)
+    if own_source and not (transfer.exists() and same_summary):
         save_parts(final, transfer, extra=_portable_object(read_extra(final)))
         changed = True
     if not evaluated and (out / "eval").exists():

@@ -117,10 +117,11 @@ class Plan:
         """Where the runs of the study this one continues are (beside this study's runs folder), or None."""
         return self.runs_dir.parent / self.study.continues if self.study.continues else None
 
-    def folder_of(self, phase: str) -> Path:
-        """Where the runs of `phase` are: a continuing study fine-tunes from the sources of the study it
-        continues, so its pre-training runs are that study's."""
-        return self.base_runs_dir if phase == "pretrain" and self.base_runs_dir else self.runs_dir
+    def folder_of(self, group: str, condition: str) -> Path:
+        """Where the runs of `group` / `condition` are: a continuing study fine-tunes from the sources of the
+        study it continues, so its pre-training runs are that study's (unless `new_runs` names them)."""
+        inherited = group == "pretrain" and self.study.inherits(group, condition)
+        return self.base_runs_dir if inherited and self.base_runs_dir else self.runs_dir
 
     def base_run_dir(self, run: RunSpec) -> Path | None:
         """The folder of `run` in the continued study: the same settings give the same folder name there."""
@@ -276,7 +277,8 @@ def _compose_plan(plan: Plan, use_cache: bool = False) -> None:
         source_value = None
         if run.source is not None:
             source_value = str(run.source.run_dir.parent / f"seed={run.source.seed}")
-        run.run_dir = plan.folder_of(run.phase) / run_dirname(info["dirname"], source_value) / f"seed={run.seed}"
+        run.run_dir = plan.folder_of(run.group, run.condition) / run_dirname(info["dirname"], source_value) \
+            / f"seed={run.seed}"
         run.total_steps = info["total_steps"]
         run.steps_per_episode = info["steps_per_episode"]
         evals = run.total_steps // info["eval_every"] if info["eval_every"] else 0
@@ -367,7 +369,7 @@ def _compose_infos(plan: Plan) -> tuple[dict, dict[str, dict]]:
                                    "with `source:`")
             dirname = str(parts["hydra"]["job"]["override_dirname"])
             if run.phase == "pretrain":
-                folders[run.condition] = plan.folder_of("pretrain") / run_dirname(dirname, None)
+                folders[run.condition] = plan.folder_of("pretrain", run.condition) / run_dirname(dirname, None)
             env = config.task.env
             infos[signature] = {
                 "overrides": overrides, "dirname": dirname, "total_steps": config.total_steps,

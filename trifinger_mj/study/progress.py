@@ -86,10 +86,11 @@ def dry_run_text(plan: Plan, runs: list[RunSpec]) -> str:
                          "interrupted; its checkpoints/latest.pt cannot be read (its rerun says what to do)")
             lines.append(f"  {run.key:<32} {run.total_steps:>9,} steps  {state}")
             lines.append(f"      {run.run_dir}")
-            if study.continues and phase == "pretrain":
+            inherited = study.inherits(run.group, run.condition)
+            if inherited and phase == "pretrain":
                 lines.append(f"      (a run of study {study.continues}: not trained here)")
                 continue
-            if study.continues and not run.run_dir.exists():
+            if inherited and not run.run_dir.exists():
                 lines.append(f"      (starts as a copy of {plan.base_run_dir(run)})")
             if plan.pooled(run) and run.seed != plan.population_seeds(run)[0]:
                 lines.append(f"      (trains in the population of seed {plan.population_seeds(run)[0]}'s command)")

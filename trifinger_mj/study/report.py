@@ -351,7 +351,9 @@ def setup_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData],
         + f"; {n_runs} finished runs exported to `{_rel(results_dir)}`."
         + (f" It continues study `{study.continues}`: each run here is that study's finished run of the same "
            f"settings, copied and trained on to the budget below (the replay buffer, optimiser and learning-rate "
-           f"position carried on), and its sources are that study's." if study.continues else ""),
+           f"position carried on), and its sources are that study's"
+           + (f", except {', '.join(f'`{r}`' for r in study.new_runs)}, trained here." if study.new_runs else ".")
+           if study.continues else ""),
         "- Every run: `" + " ".join(study.overrides) + "` (the study's overrides, pre-training included)."
         if study.overrides else "- No study-wide overrides.",
     ]

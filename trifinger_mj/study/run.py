@@ -140,7 +140,7 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
             continue
         if finished(plan, run):
             continue
-        if plan.study.continues and (problem := start_from_base(plan, run)):
+        if plan.study.inherits(run.group, run.condition) and (problem := start_from_base(plan, run)):
             problems.append(f"{run.key}: {problem}")
             continue
         if run.source is not None and not run_done(run.source) and run.source not in todo:
@@ -232,8 +232,8 @@ def run_training_phase(plan: Plan, runner: Runner, phases: tuple[str, ...], runs
 def start_from_base(plan: Plan, run: RunSpec) -> str | None:
     """In a study that continues another: a run not started here begins as a copy of the other study's
     finished run of the same folder (its checkpoints and replay buffer), which training then extends to this
-    study's budget; the sources are the other study's runs and are not trained here. Returns why the run
-    cannot start, or None."""
+    study's budget; the sources are the other study's runs and are not trained here (`new_runs` are this
+    study's own and do not come here). Returns why the run cannot start, or None."""
     base = plan.study.continues
     again = f"run `python -m trifinger_mj.study {base} --select '{run.key}'` first"
     if run.phase == "pretrain":
