@@ -310,22 +310,15 @@ def relative_angle(sim: TriFingerSim) -> float:
 
 def make_task(name: str, reward: str | PushReward | GraspReward | None = None) -> PushTask | GraspTask:
     """A task by name ("push" or "grasp"); `reward` names a reward preset of that task or passes weights."""
-    if name == "push":
-        if reward is None or isinstance(reward, str):
-            preset = reward or "paper"
-            if preset not in PUSH_REWARDS:
-                raise ValueError(f"unknown push reward {preset!r}; allowed: {sorted(PUSH_REWARDS)}")
-            return PushTask(PUSH_REWARDS[preset])
-        if not isinstance(reward, PushReward):
-            raise ValueError(f"push task needs PushReward weights, got {reward!r}")
-        return PushTask(reward)
-    if name == "grasp":
-        if reward is None or isinstance(reward, str):
-            preset = reward or "paper"
-            if preset not in GRASP_REWARDS:
-                raise ValueError(f"unknown grasp reward {preset!r}; allowed: {sorted(GRASP_REWARDS)}")
-            return GraspTask(GRASP_REWARDS[preset])
-        if not isinstance(reward, GraspReward):
-            raise ValueError(f"grasp task needs GraspReward weights, got {reward!r}")
-        return GraspTask(reward)
-    raise ValueError(f"unknown task {name!r}; allowed: ['grasp', 'push']")
+    kinds = {"push": (PushTask, PushReward, PUSH_REWARDS), "grasp": (GraspTask, GraspReward, GRASP_REWARDS)}
+    if name not in kinds:
+        raise ValueError(f"unknown task {name!r}; allowed: {sorted(kinds)}")
+    task, weights, presets = kinds[name]
+    if reward is None or isinstance(reward, str):
+        preset = reward or "paper"
+        if preset not in presets:
+            raise ValueError(f"unknown {name} reward {preset!r}; allowed: {sorted(presets)}")
+        return task(presets[preset])
+    if not isinstance(reward, weights):
+        raise ValueError(f"{name} task needs {weights.__name__} weights, got {reward!r}")
+    return task(reward)
