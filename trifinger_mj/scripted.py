@@ -174,8 +174,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['mean_fractional_success_mean']:.3f}), success rate {r['success_mean']:.2f}, return "
               f"{r['return_mean']:.1f}")
     else:
-        print(f"scripted still grasp, gap {args.gap * 1000:g} mm, {start}: grasp success {r['grasp_success_mean']:.2f}, "
-              f"{r['tips_on_block_mean']:.2f} fingertips on the block at the end, all three on it "
+        print(f"scripted still grasp, gap {args.gap * 1000:g} mm, {start}: grasp success "
+              f"{r['grasp_success_mean']:.2f}, {r['tips_on_block_mean']:.2f} fingertips on the block at the end, all three on it "
               f"{r['enclosed_share_mean']:.0%} of the steps, block moved {100 * r['block_displacement_mean']:.2f} cm "
               f"(path {100 * r['block_path_mean']:.2f} cm); {args.reward} reward: return {r['return_mean']:.2f} = "
               f"distance {r['return_distance_mean']:.2f} + block motion {r['return_block_motion_mean']:.3f} + "
