@@ -725,12 +725,19 @@ def test_report_sets_each_condition_beside_the_study_it_compares_with(tiny_study
 # A study that continues another's runs to a longer budget
 
 
-def test_a_continuing_study_extends_copies_of_the_other_studys_runs_and_leaves_them_alone(tmp_path, capsys):
-    root = tmp_path / "study"  # both studies' runs side by side, as runs/study/<name>
-    base_dirs = ["--runs", str(root / "tiny"), "--results", str(tmp_path / "results" / "tiny"),
-                 "--docs", str(tmp_path / "docs")]
-    assert main(["tiny", *base_dirs]) == 0
-    base = build_plan(load_study(TINY), root / "tiny", tmp_path / "results" / "tiny", tmp_path / "docs")
+@pytest.fixture(scope="module")
+def tiny_base(tmp_path_factory):
+    """Study tiny run once, with its runs where a study that continues it looks (runs/study/<name> beside its
+    own); the continuing studies' tests check that they leave it as it is."""
+    root = tmp_path_factory.mktemp("continued") / "study"
+    assert main(["tiny", "--runs", str(root / "tiny"), "--results", str(root.parent / "results" / "tiny"),
+                 "--docs", str(root.parent / "docs")]) == 0
+    return root, build_plan(load_study(TINY), root / "tiny", root.parent / "results" / "tiny", root.parent / "docs")
+
+
+def test_a_continuing_study_extends_copies_of_the_other_studys_runs_and_leaves_them_alone(tiny_base, tmp_path,
+                                                                                          capsys):
+    root, base = tiny_base  # both studies' runs side by side, as runs/study/<name>
     before = files_under(root / "tiny")
     tiny = yaml.safe_load(TINY.read_text())
     longer = variant(tmp_path, "tiny_long", name="tiny_long", continues="tiny",
@@ -774,11 +781,8 @@ def test_a_continuing_study_extends_copies_of_the_other_studys_runs_and_leaves_t
     assert "run `python -m trifinger_mj.study tiny --select 'goal/scratch/seed=0'` first" in err
 
 
-def test_a_continuing_study_trains_its_new_runs_and_copies_the_rest(tmp_path):
-    root = tmp_path / "study"
-    assert main(["tiny", "--runs", str(root / "tiny"), "--results", str(tmp_path / "results" / "tiny"),
-                 "--docs", str(tmp_path / "docs")]) == 0
-    base = build_plan(load_study(TINY), root / "tiny", tmp_path / "results" / "tiny", tmp_path / "docs")
+def test_a_continuing_study_trains_its_new_runs_and_copies_the_rest(tiny_base, tmp_path):
+    root, base = tiny_base
     before = files_under(root / "tiny")
     tiny = yaml.safe_load(TINY.read_text())
     # A source of other settings (a shorter pre-training), the condition that fine-tunes from it, and the
