@@ -7,7 +7,7 @@ blocks, goals and masses. On a task with nothing random (the fixed task) every e
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Callable
 
 import numpy as np
@@ -15,11 +15,12 @@ import numpy as np
 from trifinger_mj.checks import check, is_finite, non_negative_int, positive_int
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.sim import REST_JOINT_POSITIONS
-from trifinger_mj.task import GRASP_MAX_DISPLACEMENT, LIFT_HEIGHT, goal_distance, relative_angle
+from trifinger_mj.task import GRASP_MAX_DISPLACEMENT, LIFT_HEIGHT, GraspReward, goal_distance, relative_angle
 
 Policy = Callable[[np.ndarray], np.ndarray]
+GRASP_TERMS = tuple(f.name for f in fields(GraspReward))  # Eqn 3's terms, each summed over an episode
 GRASP_MEASURES = ("grasp_success", "tips_on_block", "enclosed_share", "lift_seconds", "lift_max", "block_displacement",
-                  "block_path", "return_distance", "return_block_motion", "return_approach")
+                  "block_path", *(f"return_{term}" for term in GRASP_TERMS))
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,7 @@ def run_episode(policy: Policy, env: TriFingerEnv, seed: int, start_pose: np.nda
             lift_max = max(lift_max, info["block_lift"])
             block_path += float(np.linalg.norm(env.sim.block_position - block_before))
             block_before[:] = env.sim.block_position
-            for name in ("distance", "block_motion", "approach"):
+            for name in GRASP_TERMS:
                 term_sums[name] = term_sums.get(name, 0.0) + info[f"reward_{name}"]
         if trace is not None:
             trace.append({"episode": episode, "step": steps, **trace_row(env, steps, reward, info)})

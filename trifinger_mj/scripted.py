@@ -20,7 +20,7 @@ import numpy as np
 
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import run_episodes, summarize
-from trifinger_mj.sim import FINGER_ANGLES, REST_JOINT_POSITIONS, joint_targets_to_normalized
+from trifinger_mj.sim import FINGER_ANGLES, REST_JOINT_POSITIONS, TriFingerSim, joint_targets_to_normalized
 from trifinger_mj.task import TOUCH_DISTANCE
 
 APPROACH_SECONDS = 0.6  # fingertips to above the block's back
@@ -39,7 +39,7 @@ STAND_OFF = 0.03  # m outside the face, along its normal, while approaching
 TIP_RADIUS = 0.0095  # m, the fingertip sphere
 
 
-def _ik_step(sim, jacobian: np.ndarray, site: int, finger: int, goal: np.ndarray, targets: np.ndarray) -> None:
+def _ik_step(sim: TriFingerSim, jacobian: np.ndarray, site: int, finger: int, goal: np.ndarray, targets: np.ndarray) -> None:
     """Move finger `finger`'s joint targets one rate-limited damped-least-squares step towards `goal`."""
     joints = slice(3 * finger, 3 * finger + 3)
     mujoco.mj_jacSite(sim.model, sim.data, jacobian, None, site)

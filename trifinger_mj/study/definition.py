@@ -106,6 +106,10 @@ class Study:
     continues: str | None = None  # a study whose finished runs of the same folder this one extends
     new_runs: list[str] = field(default_factory=list)  # with continues: pretrain/NAME, TASK/CONDITION trained here
 
+    def target_runs(self) -> list[str]:
+        """The target-task runs as TASK/CONDITION, each condition on the tasks it runs."""
+        return [f"{task}/{name}" for name, cond in self.conditions.items() for task in (cond.tasks or self.tasks)]
+
     def inherits(self, group: str, condition: str) -> bool:
         """Whether the runs of `group` (pretrain or a task) / `condition` start from the continued study's."""
         return self.continues is not None and f"{group}/{condition}" not in self.new_runs
@@ -327,17 +331,15 @@ def _new_runs(value: Any, study: Study, where: str) -> list[str]:
     if study.continues is None:
         raise fail(where, "needs continues: the runs of a study that continues none are all its own")
     runs = _string_list(value, where)
-    known = [f"pretrain/{name}" for name in study.pretrain] + [
-        f"{task}/{name}" for name, cond in study.conditions.items() for task in (cond.tasks or study.tasks)]
+    known = [f"pretrain/{name}" for name in study.pretrain] + study.target_runs()
     for entry in runs:
         if entry not in known:
             raise fail(where, f"{entry!r} is not a run of this study; allowed: {', '.join(known)}")
-    for name, cond in study.conditions.items():
-        if cond.source is not None and f"pretrain/{cond.source}" in runs:
-            for task in cond.tasks or study.tasks:
-                if f"{task}/{name}" not in runs:
-                    raise fail(where, f"{task}/{name} fine-tunes from the new source pretrain/{cond.source}, so "
-                                      f"it cannot be a copy of study {study.continues}'s: add it")
+    for run in study.target_runs():
+        source = study.conditions[run.partition("/")[2]].source
+        if source is not None and f"pretrain/{source}" in runs and run not in runs:
+            raise fail(where, f"{run} fine-tunes from the new source pretrain/{source}, so it cannot be a copy "
+                              f"of study {study.continues}'s: add it")
     return runs
 
 
@@ -367,9 +369,7 @@ def _more_seeds(raw: Any, study: Study, where: str) -> MoreSeeds:
     if not isinstance(runs, list) or not runs or not all(isinstance(r, str) for r in runs):
         raise fail(f"{where}: runs", f"must be a list of task/condition names (e.g. size/whole), got {runs!r}")
     for run in runs:
-        task, _, condition = run.partition("/")
-        cond = study.conditions.get(condition)
-        if task not in study.tasks or cond is None or (cond.tasks is not None and task not in cond.tasks):
+        if run not in study.target_runs():
             raise fail(f"{where}: runs", f"{run!r} is not a task/condition this study runs (tasks: "
                        f"{', '.join(study.tasks)}; conditions: {', '.join(study.conditions)})")
     alpha = _level(spec.get("alpha", 0.05), f"{where}: alpha")
