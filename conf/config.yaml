@@ -9,6 +9,11 @@ defaults:
   - override hydra/job_logging: none   # the run writes its console lines to train.log itself
   - _self_
 
+demos:                      # scripted episodes sampled beside the learner's own (grasp task, fixed push only)
+  episodes: 0               # 0: none (trifinger_mj/demonstrations.py; docs/training.md)
+  fraction: 0.5             # share of every batch from them; null: uniform over both buffers
+  joint_noise: 0.02         # rad, each demonstration's start-pose noise
+  clone_weight: 0.0         # behaviour cloning of them in the actor's loss (x mean|Q|, as TD3+BC); 0: none
 seed: 0
 total_steps: 200000         # env steps on the target task (pre-training runs are separate runs)
 checkpoint_every: 20000     # env steps; a killed run loses at most this much

@@ -16,6 +16,7 @@ from trifinger_mj import interventions as iv
 from trifinger_mj.agent import SACConfig
 from trifinger_mj.checks import InvalidValue, check, is_bool, is_int, non_negative_int, positive_int
 from trifinger_mj.curriculum import STAGE_NAMES, CurriculumConfig
+from trifinger_mj.demonstrations import SCRIPTED_DISTRIBUTIONS, DemoConfig
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import EvalConfig
 from trifinger_mj.transfer import TransferConfig
@@ -81,6 +82,7 @@ class TrainConfig:
     transfer: TransferConfig = field(default_factory=TransferConfig)
     agent: SACConfig = field(default_factory=SACConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    demos: DemoConfig = field(default_factory=DemoConfig)
     seed: int = 0
     total_steps: int = 20_000
     checkpoint_every: int = 10_000
@@ -123,9 +125,23 @@ class TrainConfig:
                 f"does not define (it has {list(self.task.stages)})"
             )
         self.curriculum.switch_points(self.total_steps)  # raises on bad switch points
+        if self.demos.episodes:
+            self._check_demos()
         if self.stop_metric == "grasp_success_mean" and self.task.env.get("task") != "grasp":
             raise ValueError(f"stop_metric={self.stop_metric!r} is measured on the grasp task only; task "
                              f"{self.task.name} is a {self.task.env.get('task', 'push')} task")
+
+
+    def _check_demos(self) -> None:
+        unscripted = sorted({d for s, d in self.task.stages.items() if s in self.curriculum.stages
+                             and d not in SCRIPTED_DISTRIBUTIONS})
+        if unscripted:
+            raise ValueError(f"demos.episodes={self.demos.episodes}: the scripts are written for the fixed task's "
+                             f"block and goal ({list(SCRIPTED_DISTRIBUTIONS)}), but task {self.task.name} trains on "
+                             f"{unscripted}; set demos.episodes=0")
+        if self.transfer.replay and self.transfer.mode != "none":
+            raise ValueError(f"demos.episodes={self.demos.episodes} and transfer.replay=true: a run samples one "
+                             "buffer beside its own; set one of them off")
 
 
 def config_from_dict(cfg: Mapping[str, Any]) -> TrainConfig:
@@ -141,6 +157,7 @@ def config_from_dict(cfg: Mapping[str, Any]) -> TrainConfig:
         transfer=TransferConfig(**without_name(cfg["transfer"])),
         agent=SACConfig(**without_name(cfg["agent"])),
         eval=EvalConfig(**cfg["eval"]),
+        demos=DemoConfig(**cfg.get("demos", {})),  # absent from the configs of runs made before it existed
         **{key: cfg[key] for key in ("seed", "total_steps", "checkpoint_every", "log_every", "save_replay",
                                      "torch_threads", "quiet")},
         # Absent from the configs of runs made before they existed.
@@ -193,7 +210,8 @@ def _changed(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str,
 
 def _setting_defaults() -> dict[str, Any]:
     """Every field's default, as config_to_dict writes them (the task has none: it is always saved whole)."""
-    sections = {"curriculum": CurriculumConfig(), "transfer": TransferConfig(), "agent": SACConfig(), "eval": EvalConfig()}
+    sections = {"curriculum": CurriculumConfig(), "transfer": TransferConfig(), "agent": SACConfig(), "eval": EvalConfig(),
+                "demos": DemoConfig()}
     top = {f.name: f.default for f in dataclasses.fields(TrainConfig) if f.default is not dataclasses.MISSING}
     return {**top, **{name: dataclasses.asdict(value) for name, value in sections.items()}}
 

@@ -8,7 +8,7 @@ blocks, goals and masses. On a task with nothing random (the fixed task) every e
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -41,6 +41,11 @@ class EvalConfig:
 
 # Called after the reset (step 0) and after every step with (episode index, step): e.g. to render a video.
 StepHook = Callable[[int, int], None]
+
+
+def grasp_succeeded(info: Mapping[str, Any]) -> bool:
+    """A grasp task's last step held a grasp: all three fingertips on the block, which stayed put."""
+    return info["tips_on_block"] == 3 and info["block_displacement"] < GRASP_MAX_DISPLACEMENT
 
 
 def noisy_start(seed: int, initial_joint_noise: float) -> np.ndarray | None:
@@ -106,7 +111,7 @@ def run_episode(policy: Policy, env: TriFingerEnv, seed: int, start_pose: np.nda
     }
     if "tips_on_block" in info:
         row.update({
-            "grasp_success": float(info["tips_on_block"] == 3 and info["block_displacement"] < GRASP_MAX_DISPLACEMENT),
+            "grasp_success": float(grasp_succeeded(info)),
             "tips_on_block": info["tips_on_block"],  # at the end
             "enclosed_share": enclosed_steps / steps,  # of the steps with all three fingertips on the block
             "lift_seconds": lifted_steps * env.dt,

@@ -42,6 +42,7 @@ from trifinger_mj.agent.population import Population
 from trifinger_mj.agent.replay import Batch, MixedReplay
 from trifinger_mj.config import TrainConfig, changed_settings, config_to_dict
 from trifinger_mj.curriculum import Curriculum
+from trifinger_mj.demonstrations import make_demonstrations
 from trifinger_mj.env import EnvBatch, PhysicsError, Step
 from trifinger_mj.evaluation import GRASP_MEASURES, run_episodes, summarize
 from trifinger_mj.run_lock import RunLock
@@ -76,7 +77,7 @@ class Progress:
     wall_time: float = 0.0
     best_eval: float = -1.0
     best_eval_step: int = 0
-    source_replay_rng: Any = None  # the transfer source buffer's sampler state (a uint8 tensor), for resume
+    source_replay_rng: Any = None  # the offline buffer's (transfer source's or demos') sampler state, for resume
     stopped: dict | None = None  # why the run ended before total_steps (stop_at), else None
 
 
@@ -165,10 +166,18 @@ class Run:
             # A fresh start: whatever an attempt killed before its first checkpoint logged is void.
             shutil.rmtree(self.run_dir / "tb", ignore_errors=True)
         self.sampler: ReplayBuffer | MixedReplay = self.buffer
+        self.offline_name, self.demo_scores = "", None  # what the sampler's offline buffer holds
         if self.transfer_info["mode"] != "none" and config.transfer.replay:
-            self.sampler = MixedReplay(self.buffer, self._source_replay(), config.transfer.replay_fraction)
-            if self.progress.source_replay_rng is not None:
-                self.sampler.offline.generator.set_state(self.progress.source_replay_rng)
+            self.offline_name, fraction = "the source's", config.transfer.replay_fraction
+            self.sampler = MixedReplay(self.buffer, self._source_replay(), fraction)
+        elif config.demos.episodes:  # made again on resume: the same seed gives the same episodes
+            demo_env = config.task.make_env(self.curriculum.stage_name)
+            demos, self.demo_scores = make_demonstrations(config.demos, demo_env, self.buffer, config.seed)
+            self.offline_name, fraction = "the demonstrations'", config.demos.fraction
+            self.sampler = MixedReplay(self.buffer, demos, fraction)
+            self.agent.set_cloning(self.sampler.offline_count(cfg.batch_size), config.demos.clone_weight)
+        if isinstance(self.sampler, MixedReplay) and self.progress.source_replay_rng is not None:
+            self.sampler.offline.generator.set_state(self.progress.source_replay_rng)
         # Uniform warm-up actions only for a fresh agent: a transferred or resumed policy collects its own.
         self.policy_warmup = (self.transfer_info["mode"] != "none" and config.transfer.warmup_with_policy) \
             or resumed_from > 0
@@ -193,10 +202,13 @@ class Run:
             self.log.message(f"  zero-shot on {self.target_stage}: fractional success "
                              f"{zero_shot['fractional_success_mean']:.3f}, success rate {zero_shot['success_mean']:.2f} "
                              f"({int(zero_shot['episodes'])} episodes before any update)")
+        if self.demo_scores is not None and not resumed_from:
+            scores = self.demo_scores
+            grasped = f", grasp success {scores['grasp_success_mean']:.2f}" if "grasp_success_mean" in scores else ""
+            self.log.message(f"  {scores['episodes']} scripted demonstrations: return {scores['return_mean']:.1f}{grasped}")
         if isinstance(self.sampler, MixedReplay):
-            share = "uniform over both" if config.transfer.replay_fraction is None else \
-                f"{config.transfer.replay_fraction:.0%} of every batch"
-            self.log.message(f"  sampling the source's {len(self.sampler.offline):,} transitions beside the new ({share})")
+            share = "uniform over both" if fraction is None else f"{fraction:.0%} of every batch"
+            self.log.message(f"  sampling {self.offline_name} {len(self.sampler.offline):,} transitions beside the new ({share})")
         self.recent: deque[tuple[float, bool]] = deque(maxlen=RECENT_EPISODES)
         self.last_eval: dict[str, float] = {}
         self.episode_return, self.fractional_sum, self.episode_length = 0.0, 0.0, 0
@@ -316,7 +328,7 @@ class Run:
         owed, self.progress.critic_pretrain_left = self.progress.critic_pretrain_left, 0
         if owed:
             self.log.message(f"  {owed:,} critic-only updates on {len(self.sampler):,} transitions"
-                             f"{' and the source buffer' if isinstance(self.sampler, MixedReplay) else ''} "
+                             f"{' and ' + self.offline_name + ' buffer' if isinstance(self.sampler, MixedReplay) else ''} "
                              f"before the first update, at env step {self.progress.env_steps:,}")
         return owed
 
@@ -467,7 +479,8 @@ class Run:
         summary = {"env_steps": progress.env_steps, "episodes": progress.episodes, "updates": self.agent.num_updates,
                    "wall_time_s": progress.wall_time, "stage_switches": self.curriculum.switches,
                    "curriculum_stages": list(self.config.curriculum.stages),
-                   "transfer": self.transfer_info, "final_eval": final_eval, "stopped": progress.stopped,
+                   "transfer": self.transfer_info, "demonstrations": self.demo_scores,
+                   "final_eval": final_eval, "stopped": progress.stopped,
                    "best_eval": {"env_step": progress.best_eval_step, "fractional_success_mean": progress.best_eval},
                    "versions": library_versions()}
         tmp = self.summary_path.with_suffix(".json.tmp")  # a kill mid-write must not leave half a summary

@@ -30,6 +30,7 @@ from trifinger_mj.agent.sac import (
     actor_loss,
     anchor_kl,
     anchored_actor_loss,
+    cloned_actor_loss,
     clear_grads,
     critic_loss,
     polyak_update,
@@ -222,6 +223,9 @@ class Population(GraphedUpdates):
                 raise ValueError("a Population's members hold their temperature while anchored all or none "
                                  "(transfer.anchor_holds_temperature must be shared)")
             self.set_anchors([a.anchor for a in agents], holds_temperature=holds.pop())
+        self.clone_rows = 0
+        self.clone_weight = torch.zeros(members, device=self.device)
+        self.set_cloning([a.clone_rows for a in agents], [float(a.clone_weight) for a in agents])
         self._metric_sums = torch.zeros(members, len(METRIC_NAMES), device=self.device)
         self._metric_count = 0
         for k, agent in enumerate(agents):
@@ -295,6 +299,17 @@ class Population(GraphedUpdates):
         """Each member's anchor weight (SAC.set_anchor_weight), in a device tensor a captured graph reads."""
         self.anchor_weight.copy_(torch.as_tensor(list(weights), dtype=torch.float32, device=self.device))
 
+    def set_cloning(self, rows: Sequence[int], weights: Sequence[float]) -> None:
+        """SAC.set_cloning for every member at once; the members that clone share one number of rows."""
+        cloning = {r for r, w in zip(rows, weights) if r and w}
+        if len(cloning) > 1:
+            raise ValueError(f"a Population's members clone demonstrations from one number of batch rows, got "
+                             f"{sorted(cloning)} (demos.fraction must be shared)")
+        self.discard_graph()
+        self.clone_rows = cloning.pop() if cloning else 0
+        self.clone_weight.copy_(torch.as_tensor([w if r else 0.0 for r, w in zip(rows, weights)],
+                                                dtype=torch.float32, device=self.device))
+
     def update(self, batch: Batch) -> None:
         """One gradient step for every member; ``batch`` has a leading member axis ([K, B, ...])."""
         if self.config.cuda_graph:
@@ -329,6 +344,9 @@ class Population(GraphedUpdates):
                     anchor_mean, anchor_log_std = self.anchor(batch.obs)
                 kl = anchor_kl(mean, log_std, anchor_mean, anchor_log_std)
                 loss_pi = anchored_actor_loss(loss_pi, q_pi, kl, self.anchor_weight)
+            if self.clone_rows:
+                loss_pi = cloned_actor_loss(loss_pi, q_pi, self.actor, mean, batch.actions[:, :self.clone_rows],
+                                            self.clone_weight)
             loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
         if not self.actor_frozen:
             learn_alpha = cfg.learn_alpha and not (self.anchor is not None and self.anchor_holds_temperature)

@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from trifinger_mj.agent.config import SACConfig
-from trifinger_mj.agent.networks import Actor, TwinQ
+from trifinger_mj.agent.networks import Actor, SquashedGaussian, TwinQ
 from trifinger_mj.agent.replay import Batch
 
 METRIC_NAMES = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "q_mean", "entropy")
@@ -84,6 +84,19 @@ def anchored_actor_loss(loss_pi: torch.Tensor, q_pi: torch.Tensor, kl: torch.Ten
     normalisation), so that the weight means the same whatever the reward's scale: at weight 1 a unit of KL
     costs as much as losing the whole mean Q value."""
     return loss_pi + weight * q_pi.amin(-2).abs().mean(-1).detach() * kl
+
+
+def cloned_actor_loss(loss_pi: torch.Tensor, q_pi: torch.Tensor, actor: SquashedGaussian, mean: torch.Tensor,
+                      demo_actions: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """The actor loss plus ``weight`` x mean|Q| x the squared distance between the deterministic action and
+    the demonstrated one, summed over the action's dimensions and averaged over the demonstration rows,
+    which are the batch's first rows (MixedReplay puts its offline rows first): TD3+BC's behaviour cloning
+    with its normalisation. ``mean`` is the actor's pre-tanh mean for the whole batch, ``demo_actions``
+    [..., n, act_dim] the demonstration rows' actions."""
+    n = demo_actions.shape[-2]
+    cloned = torch.tanh(mean[..., :n, :]) * actor.action_scale + actor.action_bias
+    distance = (cloned - demo_actions).square().sum(-1).mean(-1)
+    return loss_pi + weight * q_pi.amin(-2).abs().mean(-1).detach() * distance
 
 
 def temperature_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: float) -> torch.Tensor:
@@ -253,6 +266,8 @@ class SAC(GraphedUpdates):
         self.anchor: Actor | None = None  # a frozen policy the actor is held near (set_anchor)
         self.anchor_holds_temperature = False  # while anchored, the temperature takes no step (set_anchor)
         self.anchor_weight = torch.zeros((), device=self.device)  # a tensor: a captured graph reads its value
+        self.clone_rows = 0  # the batch's first rows that are demonstrations, cloned by the actor (set_cloning)
+        self.clone_weight = torch.zeros((), device=self.device)
         self._metric_sums = torch.zeros(len(METRIC_NAMES), device=self.device)
         self._critic_metric_rows = torch.tensor([METRIC_NAMES.index(n) for n in CRITIC_METRICS], device=self.device)
         self._metric_count = 0
@@ -316,6 +331,16 @@ class SAC(GraphedUpdates):
         """The anchor's weight from the next update on (the train loop follows transfer.anchor_steps/_final)."""
         self.anchor_weight.fill_(weight)
 
+    def set_cloning(self, rows: int, weight: float) -> None:
+        """Clone the demonstrations in the first ``rows`` rows of every batch: the actor loss gains weight x
+        mean|Q| x the squared distance of its deterministic action to theirs (cloned_actor_loss); rows=0 or
+        weight=0 removes the term."""
+        if rows < 0 or weight < 0:
+            raise ValueError(f"set_cloning needs rows >= 0 and weight >= 0, got rows={rows}, weight={weight}")
+        self.discard_graph()
+        self.clone_rows = rows if weight > 0 else 0
+        self.clone_weight.fill_(weight)
+
     def update(self, batch: Batch) -> None:
         """One gradient step on every network; with ``cuda_graph`` a replay of the captured step."""
         if self.config.cuda_graph:
@@ -370,6 +395,9 @@ class SAC(GraphedUpdates):
                         anchor_mean, anchor_log_std = self.anchor(batch.obs)
                     kl = anchor_kl(mean, log_std, anchor_mean, anchor_log_std)
                     loss_pi = anchored_actor_loss(loss_pi, q_pi, kl, self.anchor_weight)
+                if self.clone_rows:
+                    loss_pi = cloned_actor_loss(loss_pi, q_pi, self.actor, mean, batch.actions[:self.clone_rows],
+                                                self.clone_weight)
                 loss_alpha = temperature_loss(self.log_alpha, log_prob, self.target_entropy)
             if not self.actor_frozen:
                 learn_alpha = cfg.learn_alpha and not (self.anchor is not None and self.anchor_holds_temperature)
