@@ -14,9 +14,10 @@ from trifinger_mj.agent.population import Population
 from trifinger_mj.agent.replay import Batch, MixedReplay
 from trifinger_mj.agent.sac import cloned_actor_loss
 from trifinger_mj.checks import InvalidValue
-from trifinger_mj.demonstrations import DemoConfig, demonstration_buffer, make_demonstrations
+from trifinger_mj.demonstrations import DemoConfig, demonstration_buffer, make_demonstrations, scripted_policy
 from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import EvalConfig
+from trifinger_mj.scripted import ScriptedGrasp, ScriptedPush
 from trifinger_mj.training import Run, train
 from trifinger_mj.transfer import TransferConfig
 
@@ -44,6 +45,16 @@ def test_demonstrations_hold_the_scripted_grasps_and_their_rewards():
     assert len({tuple(np.round(f, 6)) for f in firsts}) == 3
     with pytest.raises(ValueError, match=f"needs an empty buffer, got one with {3 * steps} transitions"):
         demonstration_buffer(DemoConfig(episodes=1), env, buffer, seed=7)
+
+
+def test_the_fixed_push_gets_the_scripted_push():
+    env = TriFingerEnv(task="push", reward="paper", intervention_space="paper", distribution="paper_fixed",
+                       episode_seconds=2.0)
+    buffer = ReplayBuffer(2 * env.max_episode_steps, env.observation_space.shape[0], 9)
+    scores = demonstration_buffer(DemoConfig(episodes=2), env, buffer, seed=3)
+    assert isinstance(scripted_policy(env), ScriptedPush) and isinstance(scripted_policy(grasp_env()), ScriptedGrasp)
+    assert len(buffer) == 2 * env.max_episode_steps and "grasp_success_mean" not in scores
+    assert np.isfinite(scores["return_mean"])
 
 
 def test_demonstrations_are_the_same_for_the_same_seed_and_stored_like_the_learners():

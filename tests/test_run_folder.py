@@ -273,7 +273,8 @@ def test_train_log_tensorboard_texts_and_hparams(tmp_path):
 def test_population_members_resolve_their_own_transfer_source(tmp_path):
     run_cli([*TINY, "population=2", f"out_dir={tmp_path}/source"], tmp_path)
     condition = next(Path(tmp_path, "source").rglob("summary.json")).parents[1]
-    run_cli([*TINY, "population=2", "transfer=policy", f"transfer.source='{condition}/seed=${{seed}}'",
+    run_cli([*TINY, "population=2", "transfer=policy", "transfer.critic_pretrain=100",
+             f"transfer.source='{condition}/seed=${{seed}}'",
              f"out_dir={tmp_path}/target"], tmp_path)
     import json
 

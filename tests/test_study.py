@@ -462,27 +462,6 @@ def test_a_seed_added_on_a_fresh_clone_trains_only_that_seed(tiny_study, tmp_pat
     assert "holds a run with other settings (agent.gamma: 0.99 -> 0.9" in dry_run_text(older_plan, older_plan.runs)
 
 
-def test_single_jobs_are_evaluated_and_exported_as_they_finish(tmp_path):
-    # launch: runs (the small study's): fine-tuning waits for its source only, and each run is evaluated and
-    # exported right after it trains, so the evaluation phase at the end finds nothing left
-    path = variant(tmp_path, "runs", launch="runs")
-    result = subprocess.run([sys.executable, "-m", "trifinger_mj.study", "--config", str(path), *dirs(tmp_path)],
-                            capture_output=True, text=True, timeout=900)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    lines = result.stdout.splitlines()
-
-    def at(word: str, what: str) -> int:
-        return next(n for n, line in enumerate(lines) if f" {word} " in line and f" {what} " in f"{line} ")
-
-    plan = build_plan(load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
-    for run in plan.runs:
-        assert at("done", run.key) < at("start", f"evaluate {run.key}"), run.key
-        if run.source is not None:
-            assert at("done", run.source.key) < at("start", run.key), run.key
-        assert (tmp_path / "results" / run.export_key / "eval" / "results.json").is_file()
-    assert "phase evaluate: nothing to evaluate" in result.stdout
-
-
 def test_a_killed_run_resumes_where_it_stopped(tmp_path):
     # One longer run, launched one run per call (launch: runs, the default); SIGTERM to the study mid-run.
     data = yaml.safe_load(TINY.read_text())
@@ -727,17 +706,39 @@ def test_report_sets_each_condition_beside_the_study_it_compares_with(tiny_study
 
 @pytest.fixture(scope="module")
 def tiny_base(tmp_path_factory):
-    """Study tiny run once, with its runs where a study that continues it looks (runs/study/<name> beside its
-    own); the continuing studies' tests check that they leave it as it is."""
+    """Study tiny run once more, launched one run per call (launch: runs, the small study's), with its runs
+    where a study that continues it looks (runs/study/<name> beside its own); the continuing studies' tests
+    check that they leave it as it is. Returns the runs' root, the plan and the study's console output."""
     root = tmp_path_factory.mktemp("continued") / "study"
-    assert main(["tiny", "--runs", str(root / "tiny"), "--results", str(root.parent / "results" / "tiny"),
-                 "--docs", str(root.parent / "docs")]) == 0
-    return root, build_plan(load_study(TINY), root / "tiny", root.parent / "results" / "tiny", root.parent / "docs")
+    path = variant(root.parent, "tiny", launch="runs")  # the runs are study tiny's: launch is no run setting
+    result = subprocess.run([sys.executable, "-m", "trifinger_mj.study", "--config", str(path), "--runs",
+                             str(root / "tiny"), "--results", str(root.parent / "results" / "tiny"), "--docs",
+                             str(root.parent / "docs")], capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    plan = build_plan(load_study(TINY), root / "tiny", root.parent / "results" / "tiny", root.parent / "docs")
+    return root, plan, result.stdout
+
+
+def test_single_jobs_are_evaluated_and_exported_as_they_finish(tiny_base):
+    # launch: runs: fine-tuning waits for its source only, and each run is evaluated and exported right after
+    # it trains, so the evaluation phase at the end finds nothing left
+    root, plan, out = tiny_base
+    lines = out.splitlines()
+
+    def at(word: str, what: str) -> int:
+        return next(n for n, line in enumerate(lines) if f" {word} " in line and f" {what} " in f"{line} ")
+
+    for run in plan.runs:
+        assert at("done", run.key) < at("start", f"evaluate {run.key}"), run.key
+        if run.source is not None:
+            assert at("done", run.source.key) < at("start", run.key), run.key
+        assert (root.parent / "results" / "tiny" / run.export_key / "eval" / "results.json").is_file()
+    assert "phase evaluate: nothing to evaluate" in out
 
 
 def test_a_continuing_study_extends_copies_of_the_other_studys_runs_and_leaves_them_alone(tiny_base, tmp_path,
                                                                                           capsys):
-    root, base = tiny_base  # both studies' runs side by side, as runs/study/<name>
+    root, base, _ = tiny_base  # both studies' runs side by side, as runs/study/<name>
     before = files_under(root / "tiny")
     tiny = yaml.safe_load(TINY.read_text())
     longer = variant(tmp_path, "tiny_long", name="tiny_long", continues="tiny",
@@ -782,7 +783,7 @@ def test_a_continuing_study_extends_copies_of_the_other_studys_runs_and_leaves_t
 
 
 def test_a_continuing_study_trains_its_new_runs_and_copies_the_rest(tiny_base, tmp_path):
-    root, base = tiny_base
+    root, base, _ = tiny_base
     before = files_under(root / "tiny")
     tiny = yaml.safe_load(TINY.read_text())
     # A source of other settings (a shorter pre-training), the condition that fine-tunes from it, and the

@@ -189,19 +189,21 @@ def test_run_lands_in_a_named_folder_and_rerun_is_a_no_op(tmp_path):
 
 
 def test_policy_transfer_from_a_cli_run(tmp_path):
+    # The preset's 20 k critic-only updates cut to 100: what is tested is the CLI's transfer, not their number.
+    policy = ["transfer=policy", "transfer.critic_pretrain=100"]
     run_cli([*TINY, f"out_dir={tmp_path}/source"], tmp_path)
     source = next(Path(tmp_path, "source").rglob("final.pt")).parents[1]
     # A source that does not fit this run (another observation size) fails before a folder is made.
-    misfit = run_cli([*TINY, "task.env.observe_context=[block_mass]", "transfer=policy", f"transfer.source='{source}'",
+    misfit = run_cli([*TINY, "task.env.observe_context=[block_mass]", *policy, f"transfer.source='{source}'",
                       f"out_dir={tmp_path}/target"], tmp_path, check=False)
     assert_config_error(misfit, "does not fit this run")
     assert not Path(tmp_path, "target").exists()
     # Quoted: run folders hold '=' (seed=0), which Hydra's override grammar reads as syntax otherwise.
-    run_cli([*TINY, "task=size", "transfer=policy", f"transfer.source='{source}'", f"out_dir={tmp_path}/target"], tmp_path)
+    run_cli([*TINY, "task=size", *policy, f"transfer.source='{source}'", f"out_dir={tmp_path}/target"], tmp_path)
     runs = [p.parent for p in Path(tmp_path, "target").rglob("summary.json")]
     assert len(runs) == 1
     other = source / "checkpoints" / "final.pt"  # another source: another folder, not "already finished"
-    again = run_cli([*TINY, "task=size", "transfer=policy", f"transfer.source='{other}'", f"out_dir={tmp_path}/target"],
+    again = run_cli([*TINY, "task=size", *policy, f"transfer.source='{other}'", f"out_dir={tmp_path}/target"],
                     tmp_path)
     assert "already finished" not in again.stdout
     assert len(list(Path(tmp_path, "target").rglob("summary.json"))) == 2

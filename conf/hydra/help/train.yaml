@@ -39,6 +39,7 @@ template: |
     eval.initial_joint_noise=RAD   evaluation start-pose noise, set per task (now ${eval.initial_joint_noise})
     task.env.KEY=VALUE       the env's arguments, e.g. task.env.episode_seconds=5.0, task.env.skip_frame=3
     agent.KEY=VALUE          SAC settings, e.g. agent.lr=1e-4, agent.device=cuda
+    demos.episodes=N         scripted episodes sampled beside the run's own (grasp, fixed push; now ${demos.episodes})
     out_dir=DIR              where run folders go (now ${out_dir})
   All keys and their values: --cfg job (with your overrides).
 
