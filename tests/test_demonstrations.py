@@ -1,7 +1,6 @@
 """Scripted demonstrations in the learner's replay: what the buffer holds, the settings' checks, and a run
 that samples them and resumes exactly."""
 
-import copy
 import csv
 import json
 
@@ -21,7 +20,9 @@ from trifinger_mj.scripted import ScriptedGrasp, ScriptedPush
 from trifinger_mj.training import Run, train
 from trifinger_mj.transfer import TransferConfig
 
+from test_population import assert_members_update_as_alone
 from test_training import _interrupt_at, tiny_config, tiny_task
+from test_transfer_modes import update_alike
 
 
 def grasp_env(**env) -> TriFingerEnv:
@@ -149,12 +150,7 @@ def test_cloning_at_weight_0_changes_nothing_and_a_heavy_one_pulls_the_actions_t
     for s in range(300):
         b = _batch(s)
         batches.append(Batch(torch.cat([demo_obs, b.obs[4:]]), torch.cat([demo_actions, b.actions[4:]]), *b[2:]))
-    for agent in (free, idle, cloning):
-        torch.manual_seed(1)
-        for b in batches:
-            agent.update(b)
-    for a, b in zip(free.actor.parameters(), idle.actor.parameters()):  # weight 0: the same updates, bit for bit
-        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    update_alike([free, idle, cloning], batches)
     with torch.no_grad():
         error = lambda agent: (agent.actor.deterministic(demo_obs) - demo_actions).abs().max().item()
         assert error(cloning) < 0.1 and error(cloning) < 0.25 * error(free)
@@ -166,20 +162,9 @@ def test_a_population_clones_as_its_members_would_alone(monkeypatch):
     agents = [_agent(1), _agent(2), _agent(3)]
     for agent, weight in zip(agents, (0.0, 1.0, 5.0)):
         agent.set_cloning(4, weight)
-    singles = [copy.deepcopy(a) for a in agents]
-    population = Population(agents)
-    assert population.clone_rows == 4 and population.clone_weight.tolist() == [0.0, 1.0, 5.0]
     monkeypatch.setattr(torch, "randn_like", lambda t, **kw: torch.zeros_like(t))
-    for n in range(4):
-        batches = [_batch(10 * n + k) for k in range(3)]
-        for single, batch in zip(singles, batches):
-            single.update(batch)
-        population.update(Batch(*(torch.stack(parts) for parts in zip(*batches))))
-    for k, single in enumerate(singles):
-        member = copy.deepcopy(agents[k])
-        population.copy_member_to(k, member)
-        for a, b in zip(single.actor.parameters(), member.actor.parameters()):
-            torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)
+    population, _ = assert_members_update_as_alone(agents, lambda n, k: _batch(10 * n + k), 4)
+    assert population.clone_rows == 4 and population.clone_weight.tolist() == [0.0, 1.0, 5.0]
     agents[2].set_cloning(2, 1.0)
     with pytest.raises(ValueError, match=r"one number of batch rows, got \[2, 4\]"):
         Population(agents)

@@ -18,6 +18,8 @@ from trifinger_mj.agent.population import Population
 from trifinger_mj.agent.replay import Batch
 from trifinger_mj.agent.sac import td_target
 
+from test_population import assert_members_update_as_alone
+
 CPU = SACConfig(device="cpu", hidden_sizes=(16, 16), batch_size=8, buffer_size=1000, lr=1e-2)
 CROSSQ = dict(crossq=True, tau=1.0, policy_delay=3, adam_beta1=0.5)  # CrossQ's recipe
 VARIANTS = {  # name: SACConfig overrides
@@ -412,20 +414,7 @@ def test_a_state_saved_before_n_step_existed_loads():
 def test_a_population_with_layer_norm_critics_and_beta1_updates_as_its_members_alone(no_policy_noise):
     cfg = config(critic_layer_norm=True, adam_beta1=0.5, n_step=3)
     torch.manual_seed(0)
-    agents = [SAC(5, 2, cfg) for _ in range(2)]
-    singles = [copy.deepcopy(a) for a in agents]
-    population = Population(agents)
-    for n in range(3):
-        batches = [random_batch(10 * n + k) for k in range(2)]
-        for single, batch in zip(singles, batches):
-            single.update(batch)
-        population.update(Batch(*(torch.stack(parts) for parts in zip(*batches))))
-    for k, single in enumerate(singles):
-        member = copy.deepcopy(agents[k])
-        population.copy_member_to(k, member)
-        for part in ("actor", "critic", "critic_target"):
-            for (name, a), b in zip(getattr(single, part).state_dict().items(), getattr(member, part).state_dict().values()):
-                torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6, msg=f"member {k} {part}.{name}")
+    assert_members_update_as_alone([SAC(5, 2, cfg) for _ in range(2)], lambda n, k: random_batch(10 * n + k), 3)
 
 
 @pytest.mark.parametrize("overrides, name", [(CROSSQ, "crossq"), (dict(policy_delay=2), "policy_delay")])

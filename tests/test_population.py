@@ -37,6 +37,26 @@ def stacked(batches: list[Batch]) -> Batch:
     return Batch(*(torch.stack(parts) for parts in zip(*batches)))
 
 
+def assert_members_update_as_alone(agents: list[SAC], make_batch, updates: int) -> tuple[Population, list[SAC]]:
+    """A population of `agents` and copies of them alone, each given `updates` updates on the same batches
+    (make_batch(n, k): member k's n-th); each member's networks must end as its copy's. The caller sets the
+    policy noise to zero, so that both sides draw the same actions. Returns the population and the copies."""
+    singles = [copy.deepcopy(a) for a in agents]
+    population = Population(agents)
+    for n in range(updates):
+        batches = [make_batch(n, k) for k in range(len(agents))]
+        for single, batch in zip(singles, batches):
+            single.update(batch)
+        population.update(stacked(batches))
+    for k, single in enumerate(singles):
+        member = copy.deepcopy(agents[k])
+        population.copy_member_to(k, member)
+        for part in ("actor", "critic", "critic_target"):
+            for (name, a), b in zip(getattr(single, part).state_dict().items(), getattr(member, part).state_dict().values()):
+                torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6, msg=f"member {k} {part}.{name}")
+    return population, singles
+
+
 @pytest.mark.parametrize("learn_alpha", [True, False])
 def test_population_updates_as_its_members_would_alone(monkeypatch, learn_alpha):
     """Member k of a population after n updates is the single agent k after the same n updates on the same
@@ -44,20 +64,11 @@ def test_population_updates_as_its_members_would_alone(monkeypatch, learn_alpha)
     The policy noise is set to zero on both sides, so that both draw the same actions."""
     torch.manual_seed(0)
     agents = [SAC(5, 2, dataclasses.replace(CPU, lr=1e-3 * (k + 1), learn_alpha=learn_alpha)) for k in range(3)]
-    singles = [copy.deepcopy(a) for a in agents]
-    population = Population(agents)
     monkeypatch.setattr(torch, "randn_like", lambda t, **kw: torch.zeros_like(t))
-    for n in range(4):
-        batches = random_batches(3, seed=n)
-        for single, batch in zip(singles, batches):
-            single.update(batch)
-        population.update(stacked(batches))
+    population, singles = assert_members_update_as_alone(agents, lambda n, k: random_batches(3, seed=n)[k], 4)
     for k, single in enumerate(singles):
         member = copy.deepcopy(agents[k])
         population.copy_member_to(k, member)
-        for module in ("actor", "critic", "critic_target"):
-            for (name, a), b in zip(getattr(single, module).named_parameters(), getattr(member, module).parameters()):
-                torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6, msg=f"member {k} {module}.{name}")
         torch.testing.assert_close(member.log_alpha, single.log_alpha, rtol=1e-5, atol=1e-6)
         assert member.num_updates == single.num_updates == 4
         ours, theirs = member.critic_optimizer.state_dict(), single.critic_optimizer.state_dict()

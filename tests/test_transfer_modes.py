@@ -401,6 +401,17 @@ def test_anchor_kl_is_the_gaussians_kl():
     assert anchor_kl(mean, log_std, mean, log_std).abs().max() < 1e-6
 
 
+def update_alike(agents: list[SAC], batches: list) -> None:
+    """The same updates, with the same noise, for each of `agents` (free, at weight 0, weighted); the
+    first two must stay identical, bit for bit: a term at weight 0 changes nothing."""
+    for agent in agents:
+        torch.manual_seed(1)
+        for b in batches:
+            agent.update(b)
+    for a, b in zip(agents[0].actor.parameters(), agents[1].actor.parameters()):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
 def test_an_anchor_at_weight_0_changes_nothing_and_a_heavy_one_pulls_the_actor_to_it():
     from trifinger_mj.agent.sac import anchor_kl
     free, idle, held = _fresh_agent(), _fresh_agent(), _fresh_agent()
@@ -408,13 +419,7 @@ def test_an_anchor_at_weight_0_changes_nothing_and_a_heavy_one_pulls_the_actor_t
     idle.set_anchor(target)
     held.set_anchor(target)
     held.set_anchor_weight(100.0)
-    batches = [_batch(free, seed=s) for s in range(300)]
-    for agent in (free, idle, held):
-        torch.manual_seed(1)
-        for b in batches:
-            agent.update(b)
-    for a, b in zip(free.actor.parameters(), idle.actor.parameters()):  # weight 0: the same updates, bit for bit
-        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    update_alike([free, idle, held], [_batch(free, seed=s) for s in range(300)])
     obs = _batch(free, n=256, seed=1000).obs
     with torch.no_grad():
         kl = lambda actor: anchor_kl(*actor(obs), *target(obs)).item()
