@@ -106,6 +106,14 @@ def test_small_study_plan_order_dependencies_and_budgets(small_plan):
     assert set(map(frozenset, seeds_of.values())) == {frozenset(s.seeds)}  # a condition's seeds share a folder
 
 
+@pytest.mark.parametrize("path", sorted((data_dir("conf") / "study").glob("*.yaml")), ids=lambda p: p.stem)
+def test_every_study_file_reads_and_plans(path, tmp_path):
+    # Each run's config is composed and checked as train.py would (build_plan): a bad setting in any
+    # study file fails here, not hours into a study.
+    plan = build_plan(load_study(path), tmp_path / "runs", tmp_path / "results", tmp_path / "docs")
+    assert plan.runs and plan.study.name == path.stem
+
+
 def test_sweeps_are_exact_products(small_plan):
     """Each -m sweep expands (as Hydra's basic sweeper does) into exactly its runs' overrides."""
     from hydra._internal.core_plugins.basic_sweeper import BasicSweeper

@@ -32,8 +32,10 @@ pretrain:
   fixed:                   # until it succeeds: 0.9 on an evaluation and on 100 held-out confirmation episodes
     overrides: [+experiment=paper/pretrain_fixed, stop_at=0.9]
     total_steps: 1000000     # the cap
-  grasp:
-    overrides: [+experiment=paper/pretrain_grasp]
+  grasp:                   # shown 100 scripted still grasps, sampled beside its own data and cloned: without
+    # them SAC does not grasp (small scale: grasp success 0.02 at 100 k, 0.004 at 300 k; with them 0.70 at
+    # 100 k, docs/transfer.md); a tenth of the push's budget, as the paper has it
+    overrides: [+experiment=paper/pretrain_grasp, demos.episodes=100, demos.clone_weight=1.0]
     total_steps: 100000
 tasks:
   size:                    # the paper's text's range [0.035, 0.095] (Table 1 says [0.015, 0.095])
