@@ -701,6 +701,8 @@ def test_report_sets_each_condition_beside_the_study_it_compares_with(tiny_study
     mean = sum(here) / 2
     assert f"| 2 | scratch | in | 2 vs 2 | {mean:.3f} vs {mean - 0.05:.3f} | +0.050 [" in table, table
     assert "| 2 | scratch | ood | 2 vs 2 | " in table and "| 2 | whole | in | 2 vs 2 | " in table
+    # the training curves are the same files there: the late curve differs by nothing
+    assert re.search(r"\| 2 \| scratch \| late curve \| 2 vs 2 \| (\S+) vs \1 \| \+0\.000 \[", table), table
     # a name that is no study fails when the study file is read, before anything runs
     for name in ("no such/study", "no_such_study"):
         bad = variant(tmp_path, "bad_compare", report={"compare_with": name})

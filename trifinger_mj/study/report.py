@@ -480,9 +480,15 @@ def kept_lines(study: Study, tasks: dict[str, TaskData]) -> list[str]:
                     "|---|---|---|---|---|---|---|---|", *rows]
 
 
+# What a condition is compared on with the study report.compare_with names: the late training curve, then
+# the final evaluations (each split)
+COMPARED_ENDPOINTS = (("late", "late curve"), ("in", "in"), ("ood", "ood"))
+
+
 def comparison_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData]) -> list[str]:
-    """Each condition's final evaluations beside the same condition of the study `report.compare_with` names
-    (its exports in the folder beside this study's), Welch's t: what this study's departures change."""
+    """Each condition's late training curve and final evaluations beside the same condition of the study
+    `report.compare_with` names (its exports in the folder beside this study's), Welch's t: what this
+    study's departures change."""
     other_name = study.report.get("compare_with")
     if not other_name:
         return []
@@ -494,21 +500,22 @@ def comparison_lines(study: Study, results_dir: Path, tasks: dict[str, TaskData]
             continue
         theirs = load_task(other, other_dir, task)
         for condition in data.runs:
-            for split in ("in", "ood"):
-                here, there = data.endpoints.of(condition, split), theirs.endpoints.of(condition, split)
+            for endpoint, label in COMPARED_ENDPOINTS:
+                here, there = data.endpoints.of(condition, endpoint), theirs.endpoints.of(condition, endpoint)
                 if len(here) < 2 or len(there) < 2:
                     continue
                 result = stats.welch(list(here.values()), list(there.values()))
-                rows.append(f"| {TASK_NUMBERS[task]} | {condition} | {split} | {len(here)} vs {len(there)} | "
+                rows.append(f"| {TASK_NUMBERS[task]} | {condition} | {label} | {len(here)} vs {len(there)} | "
                             f"{result.mean_a:.3f} vs {result.mean_b:.3f} | {result.effect:+.3f} "
                             f"[{result.low:+.3f}, {result.high:+.3f}] | {_p(result.p)} | {result.detectable:.2f} |")
     head = [f"## Against study `{other.name}`", "",
-            f"Each condition's final evaluation (100 episodes per split, the deterministic policy) here and in study "
-            f"`{other.name}` (`{_rel(other_dir)}`, its exports as they are), this study's gain with a 95 % Welch t "
-            "interval; 'detectable': the smallest true gain this design finds significant 80 % of the time.", ""]
+            f"Each condition's late training curve (the claims' endpoint) and final evaluation (100 episodes per "
+            f"split, the deterministic policy) here and in study `{other.name}` (`{_rel(other_dir)}`, its exports as "
+            "they are), this study's gain with a 95 % Welch t interval; 'detectable': the smallest true gain this "
+            "design finds significant 80 % of the time.", ""]
     if not rows:
         return head + ["No condition has two or more evaluated seeds in both studies yet."]
-    return head + ["| task | condition | split | seeds | mean here vs there | gain [95 % CI] | p | detectable |",
+    return head + ["| task | condition | endpoint | seeds | mean here vs there | gain [95 % CI] | p | detectable |",
                    "|---|---|---|---|---|---|---|---|", *rows]
 
 
