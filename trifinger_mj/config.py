@@ -131,8 +131,8 @@ class TrainConfig:
             raise ValueError(f"stop_metric={self.stop_metric!r} is measured on the grasp task only; task "
                              f"{self.task.name} is a {self.task.env.get('task', 'push')} task")
 
-
     def _check_demos(self) -> None:
+        """Demonstrations only where a script is written for every stage, and not beside a source's buffer."""
         unscripted = sorted({d for s, d in self.task.stages.items() if s in self.curriculum.stages
                              and d not in SCRIPTED_DISTRIBUTIONS})
         if unscripted:

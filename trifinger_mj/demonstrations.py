@@ -17,7 +17,7 @@ import numpy as np
 from trifinger_mj.agent import ReplayBuffer
 from trifinger_mj.checks import check, non_negative_int
 from trifinger_mj.env import TriFingerEnv
-from trifinger_mj.evaluation import grasp_succeeded, noisy_start
+from trifinger_mj.evaluation import grasp_succeeded, noisy_start, reset_from
 from trifinger_mj.scripted import ScriptedGrasp, ScriptedPush
 from trifinger_mj.task import GraspTask
 
@@ -61,9 +61,7 @@ def demonstration_buffer(config: DemoConfig, env: TriFingerEnv, buffer: ReplayBu
     policy = scripted_policy(env)
     returns, grasps = [], []
     for k in range(config.episodes):
-        start = noisy_start(seed + k, config.joint_noise)
-        options = None if start is None else {"interventions": {"joint_positions": start}}
-        obs, _ = env.reset(seed=seed + k, options=options)
+        obs, _ = reset_from(env, seed + k, noisy_start(seed + k, config.joint_noise))
         total, done = 0.0, False
         while not done:
             action = policy(obs)

@@ -56,6 +56,12 @@ def noisy_start(seed: int, initial_joint_noise: float) -> np.ndarray | None:
     return REST_JOINT_POSITIONS + np.random.default_rng(seed).uniform(-initial_joint_noise, initial_joint_noise, 9)
 
 
+def reset_from(env: TriFingerEnv, seed: int, start_pose: np.ndarray | None) -> tuple[np.ndarray, dict]:
+    """`env.reset(seed=seed)` with the fingers at `start_pose` (9 joint positions), or the task's own start."""
+    options = None if start_pose is None else {"interventions": {"joint_positions": start_pose}}
+    return env.reset(seed=seed, options=options)
+
+
 def run_episodes(policy: Policy, env: TriFingerEnv, episodes: int, seed: int,
                  initial_joint_noise: float = 0.0,
                  trace: list[dict[str, float]] | None = None,
@@ -76,8 +82,7 @@ def run_episode(policy: Policy, env: TriFingerEnv, seed: int, start_pose: np.nda
                 trace: list[dict[str, float]] | None = None, episode: int = 0,
                 on_step: StepHook | None = None) -> dict[str, float]:
     """One episode from `env.reset(seed=seed)`, with the fingers at `start_pose` (9 joint positions) if given."""
-    options = None if start_pose is None else {"interventions": {"joint_positions": start_pose}}
-    obs, info = env.reset(seed=seed, options=options)
+    obs, info = reset_from(env, seed, start_pose)
     total, fractional_sum, steps, done = 0.0, 0.0, 0, False
     enclosed_steps, lifted_steps, lift_max = 0, 0, 0.0  # the grasp task's measures (GraspTask.measures)
     block_path, term_sums = 0.0, {}  # the block's path length and the return of each reward term

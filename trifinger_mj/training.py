@@ -168,13 +168,13 @@ class Run:
         self.sampler: ReplayBuffer | MixedReplay = self.buffer
         self.offline_name, self.demo_scores = "", None  # what the sampler's offline buffer holds
         if self.transfer_info["mode"] != "none" and config.transfer.replay:
-            self.offline_name, fraction = "the source's", config.transfer.replay_fraction
-            self.sampler = MixedReplay(self.buffer, self._source_replay(), fraction)
+            self.offline_name = "the source's"
+            self.sampler = MixedReplay(self.buffer, self._source_replay(), config.transfer.replay_fraction)
         elif config.demos.episodes:  # made again on resume: the same seed gives the same episodes
             demo_env = config.task.make_env(self.curriculum.stage_name)
             demos, self.demo_scores = make_demonstrations(config.demos, demo_env, self.buffer, config.seed)
-            self.offline_name, fraction = "the demonstrations'", config.demos.fraction
-            self.sampler = MixedReplay(self.buffer, demos, fraction)
+            self.offline_name = "the demonstrations'"
+            self.sampler = MixedReplay(self.buffer, demos, config.demos.fraction)
             self.agent.set_cloning(self.sampler.offline_count(cfg.batch_size), config.demos.clone_weight)
         if isinstance(self.sampler, MixedReplay) and self.progress.source_replay_rng is not None:
             self.sampler.offline.generator.set_state(self.progress.source_replay_rng)
@@ -207,6 +207,7 @@ class Run:
             grasped = f", grasp success {scores['grasp_success_mean']:.2f}" if "grasp_success_mean" in scores else ""
             self.log.message(f"  {scores['episodes']} scripted demonstrations: return {scores['return_mean']:.1f}{grasped}")
         if isinstance(self.sampler, MixedReplay):
+            fraction = self.sampler.fraction
             share = "uniform over both" if fraction is None else f"{fraction:.0%} of every batch"
             self.log.message(f"  sampling {self.offline_name} {len(self.sampler.offline):,} transitions beside the new ({share})")
         self.recent: deque[tuple[float, bool]] = deque(maxlen=RECENT_EPISODES)

@@ -65,19 +65,21 @@ class SquashedGaussian(nn.Module):
         # -noise^2 / 2 is one fused multiply-add; the constants are one subtraction after the sum.
         log_prob = (2.0 * (pre_tanh + F.softplus(-2.0 * pre_tanh)) - log_std).addcmul_(noise, noise, value=-0.5)
         log_prob = log_prob.sum(-1) - self.log_prob_offset
-        action = torch.tanh(pre_tanh) * self.action_scale + self.action_bias
-        return action, log_prob
+        return self.squash(pre_tanh), log_prob
 
     def explore(self, obs: torch.Tensor) -> torch.Tensor:
         """The action `sample` would draw (same noise), without its log-probability: for acting."""
         mean, log_std = self(obs)
         pre_tanh = torch.addcmul(mean, log_std.exp(), torch.randn_like(mean))
-        return torch.tanh(pre_tanh) * self.action_scale + self.action_bias
+        return self.squash(pre_tanh)
 
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         """The squashed mean: the action to evaluate with."""
-        mean, _ = self(obs)
-        return torch.tanh(mean) * self.action_scale + self.action_bias
+        return self.squash(self(obs)[0])
+
+    def squash(self, pre_tanh: torch.Tensor) -> torch.Tensor:
+        """A Gaussian draw (or its mean) as an action: tanh, then onto the action box."""
+        return torch.tanh(pre_tanh) * self.action_scale + self.action_bias
 
 
 class Actor(SquashedGaussian):

@@ -78,12 +78,17 @@ def anchor_kl(mean: torch.Tensor, log_std: torch.Tensor, anchor_mean: torch.Tens
     return (log_std - anchor_log_std + 0.5 * (var_ratio + shift * shift - 1.0)).sum(-1).mean(-1)
 
 
+def q_scale(q_pi: torch.Tensor) -> torch.Tensor:
+    """The batch's mean |min Q| (TD3+BC's normalisation), held constant: a regulariser's weight times it
+    means the same whatever the reward's scale."""
+    return q_pi.amin(-2).abs().mean(-1).detach()
+
+
 def anchored_actor_loss(loss_pi: torch.Tensor, q_pi: torch.Tensor, kl: torch.Tensor,
                         weight: torch.Tensor) -> torch.Tensor:
-    """The actor loss plus ``weight`` x the KL to the anchor, scaled by the batch's mean |Q| (TD3+BC's
-    normalisation), so that the weight means the same whatever the reward's scale: at weight 1 a unit of KL
-    costs as much as losing the whole mean Q value."""
-    return loss_pi + weight * q_pi.amin(-2).abs().mean(-1).detach() * kl
+    """The actor loss plus ``weight`` x the KL to the anchor, scaled by the batch's mean |Q| (q_scale): at
+    weight 1 a unit of KL costs as much as losing the whole mean Q value."""
+    return loss_pi + weight * q_scale(q_pi) * kl
 
 
 def cloned_actor_loss(loss_pi: torch.Tensor, q_pi: torch.Tensor, actor: SquashedGaussian, mean: torch.Tensor,
@@ -91,12 +96,11 @@ def cloned_actor_loss(loss_pi: torch.Tensor, q_pi: torch.Tensor, actor: Squashed
     """The actor loss plus ``weight`` x mean|Q| x the squared distance between the deterministic action and
     the demonstrated one, summed over the action's dimensions and averaged over the demonstration rows,
     which are the batch's first rows (MixedReplay puts its offline rows first): TD3+BC's behaviour cloning
-    with its normalisation. ``mean`` is the actor's pre-tanh mean for the whole batch, ``demo_actions``
+    with its normalisation (q_scale). ``mean`` is the actor's pre-tanh mean for the whole batch, ``demo_actions``
     [..., n, act_dim] the demonstration rows' actions."""
     n = demo_actions.shape[-2]
-    cloned = torch.tanh(mean[..., :n, :]) * actor.action_scale + actor.action_bias
-    distance = (cloned - demo_actions).square().sum(-1).mean(-1)
-    return loss_pi + weight * q_pi.amin(-2).abs().mean(-1).detach() * distance
+    distance = (actor.squash(mean[..., :n, :]) - demo_actions).square().sum(-1).mean(-1)
+    return loss_pi + weight * q_scale(q_pi) * distance
 
 
 def temperature_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: float) -> torch.Tensor:
