@@ -44,6 +44,6 @@ def test_compare_tests_the_late_levels_paired_by_seed_and_each_groups_gain_over_
 def test_compare_refuses_a_folder_without_runs(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     _export(tmp_path / "b", 0, 0.5, 0.3, 0.5)
-    with pytest.raises(SystemExit):
-        compare.main([str(tmp_path / "empty"), str(tmp_path / "b")])
-    assert "holds no runs" in capsys.readouterr().err
+    assert compare.main([str(tmp_path / "empty"), str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert "holds no runs" in err and len(err.strip().splitlines()) == 1  # one line, not the usage text

@@ -25,6 +25,7 @@ import numpy as np
 
 from trifinger_mj import metrics
 from trifinger_mj.lifetime import stop_with_launcher
+from trifinger_mj.paths import FolderError, check_creatable
 
 METRICS = ("fractional_success", "mean_fractional_success", "success", "return")
 _SEED_DIR = re.compile(r"^seed=(\d+)$")
@@ -455,10 +456,11 @@ def main(argv: list[str] | None = None) -> int:
         if not runs:
             raise ValueError(f"no runs (folders with episodes.csv) under {[str(d) for d in args.dirs]}")
         results = analyze(runs, args.baseline, args.window, args.threshold, args.count_source_steps)
-    except ValueError as err:
+        out = args.out or args.dirs[0] / "analysis"
+        check_creatable(out, "--out")
+    except (ValueError, FolderError) as err:
         print(f"analyze: {err}", file=sys.stderr)
         return 2
-    out = args.out or args.dirs[0] / "analysis"
     out.mkdir(parents=True, exist_ok=True)
     plot_curves(runs, args.window, args.metric, out / "learning_curves.png")
     has_eval = plot_evaluation(runs, out / "evaluation.png")

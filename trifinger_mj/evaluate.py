@@ -38,6 +38,7 @@ from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import episodes_of, run_episodes, settle_times, start_sensitivity, summarize
 from trifinger_mj.config import TrainConfig, config_from_dict
 from trifinger_mj.lifetime import stop_with_launcher
+from trifinger_mj.paths import FolderError, check_creatable
 from trifinger_mj.transfer import CHECKPOINT_NAMES
 
 SPLIT_FIELDS = ("split", "episodes", "fractional_success_mean", "fractional_success_std",
@@ -305,6 +306,11 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(args.out)
     else:  # another checkpoint's results must not replace the final ones, which analyze reads
         out = path.parent.parent / ("eval" if path.name in CHECKPOINT_NAMES else f"eval_{path.stem}")
+    try:
+        check_creatable(out, "--out")
+    except FolderError as err:
+        print(f"evaluate: {err}", file=sys.stderr)
+        return 2
     out.mkdir(parents=True, exist_ok=True)
 
     results, episode_rows, trace_rows = {}, [], []

@@ -26,11 +26,13 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 
-from trifinger_mj.agent import SAC
+from trifinger_mj.agent import SAC, resolve_device
 from trifinger_mj.agent.checkpoint import read_extra
 from trifinger_mj.config import TrainConfig, changed_settings, config_from_dict, config_to_dict
+from trifinger_mj.paths import FolderError, check_creatable
 from trifinger_mj.run_lock import RunFolderBusy, check_free
-from trifinger_mj.training import RunSettingsError
+from trifinger_mj.training import (RunSettingsError, UnreadableCheckpoint, check_logs, check_replay, is_finished,
+                                   read_summary)
 from trifinger_mj.transfer import apply_transfer
 
 # What Hydra writes into a job's folder before the task function runs.
@@ -48,6 +50,10 @@ def checked_config(record: Mapping[str, Any]) -> TrainConfig:
         raise ValueError(f"population={population!r} is invalid: it must be a positive integer "
                          "(K seeds seed..seed+K-1 trained in one process)")
     config.task.check_distributions(config.curriculum.stages)
+    try:
+        resolve_device(config.agent.device)
+    except (RuntimeError, ValueError) as err:
+        raise ValueError(f"agent.{str(err).replace('use device=', 'use agent.device=')}") from None
     if config.transfer.mode != "none":
         env = config.task.make_env(config.curriculum.stages[-1])
         agent_config = dataclasses.replace(config.agent, device="cpu", cuda_graph=False)
@@ -92,29 +98,33 @@ def member_dirs(run_dir: Path, configs: list[TrainConfig]) -> list[Path]:
     return [run_dir.parent / f"seed={config.seed}" for config in configs]
 
 
-class UnreadableCheckpoint(ValueError):
-    """A checkpoint the run would read is damaged (truncated, or not a checkpoint)."""
-
-
 def check_run_folders(configs: list[TrainConfig], run_dirs: list[Path]) -> None:
     """What training would refuse in these folders, checked before anything is written: raises RunFolderBusy
-    if another process trains in one, UnreadableCheckpoint if a checkpoint the run may read (final.pt,
-    latest.pt) is damaged, RunSettingsError if a folder holds a run with other settings."""
+    if another process trains in one, UnreadableCheckpoint if a file the run may read (final.pt, summary.json,
+    latest.pt, and replay.pt where it resumes) is damaged, RunSettingsError if a folder holds a run with other
+    settings."""
     for run_dir in run_dirs:
         check_free(run_dir)
     for config, run_dir in zip(configs, run_dirs):
-        final, latest = run_dir / "checkpoints" / "final.pt", run_dir / "checkpoints" / "latest.pt"
+        checkpoints = run_dir / "checkpoints"
+        final, latest, replay = checkpoints / "final.pt", checkpoints / "latest.pt", checkpoints / "replay.pt"
+        summary = run_dir / "summary.json"
         own = config_to_dict(config)
+        finished = False
         if final.exists():
             changed = changed_settings(_saved_config(final), own)
             if changed:
                 raise RunSettingsError(f"{run_dir} holds a finished run with other settings ({', '.join(changed)}); "
                                        "train into another out_dir")
-        if latest.exists():  # what the run resumes from (a finished one's too, when it is extended)
+            finished = summary.exists() and is_finished(read_summary(summary), config)
+        if latest.exists() and not finished:  # what the run resumes from (a finished one's too, when extended)
             changed = changed_settings(_saved_config(latest), own)
             if changed:
                 raise RunSettingsError(f"{run_dir} holds a run with other settings ({', '.join(changed)}); resume it "
                                        "with its own settings or train into another out_dir")
+            if config.save_replay and replay.exists():
+                check_replay(replay)
+            check_logs(run_dir)
 
 
 def _saved_config(path: Path) -> dict[str, Any]:
@@ -151,7 +161,7 @@ def config_error(err: Exception, job: str = "") -> NoReturn:
 def refuse(err: Exception, job: str = "") -> NoReturn:
     """A refused launch in one line: exit 1 for a folder in use (it is still running: try again later), 2 for
     what the user must change (a config error, a damaged checkpoint, a folder that holds another run)."""
-    if not isinstance(err, (RunFolderBusy, UnreadableCheckpoint)):
+    if not isinstance(err, (RunFolderBusy, UnreadableCheckpoint, FolderError)):
         config_error(err, job)
     where = f" (job {job})" if job else ""
     print(f"cannot train{where}: {err}", file=sys.stderr)
@@ -186,27 +196,37 @@ class CheckBeforeRun(Callback):
     on_run_start and on_multirun_start come before it (on_job_start comes after)."""
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        check_launch(config, job_dir(config, "hydra.run.dir"))
+        check_launch(config, job_dir(config, "hydra.run.dir"), folder_key="hydra.run.dir")
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         jobs = sweep_jobs(config)
         for overrides, job_config in jobs:
             # the job named by what sets it apart from the others
             job = " ".join(o for o in overrides if any(o not in other for other, _ in jobs))
-            check_launch(job_config, job_dir(job_config, "hydra.sweep.dir", "hydra.sweep.subdir"), job)
+            check_launch(job_config, job_dir(job_config, "hydra.sweep.dir", "hydra.sweep.subdir"), job,
+                         folder_key="hydra.sweep.dir")
 
 
-def check_launch(config: DictConfig, run_dir: Path | None, job: str = "") -> None:
-    """Exit (refuse) if the job's config is bad or its folders would refuse it; nothing if its config only
-    resolves inside the job."""
+def check_launch(config: DictConfig, run_dir: Path | None, job: str = "", folder_key: str = "hydra.run.dir") -> None:
+    """Exit (refuse) if the job's config is bad, its folder cannot be made, or its folders would refuse it;
+    nothing if its config only resolves inside the job. `folder_key` names the run folder's setting."""
     if task_record(config) is None:
         return
     try:
         configs, _ = member_configs(config)
         if run_dir is not None:
+            check_job_dir(run_dir, OmegaConf.select(config, "out_dir"), folder_key)
             check_run_folders(configs, member_dirs(run_dir, configs))
-    except (TypeError, ValueError, RunFolderBusy) as err:
+    except (TypeError, ValueError, RunFolderBusy, FolderError) as err:
         refuse(err, job)
+
+
+def check_job_dir(run_dir: Path, out_dir: str | None, folder_key: str) -> None:
+    """FolderError if the job's folder cannot be made, naming out_dir where the folder lies under it."""
+    top = Path(str(out_dir)).absolute() if out_dir else None
+    if top is not None and (run_dir == top or top in run_dir.parents):
+        check_creatable(top, "out_dir")
+    check_creatable(run_dir, folder_key)
 
 
 def sweep_jobs(config: DictConfig) -> list[tuple[list[str], DictConfig]]:

@@ -24,17 +24,33 @@ EVAL_FIELDS = ("env_step", "stage", "episodes", "return_mean", "return_std", "fr
                "success_mean", "success_std", "iou_mean", "iou_std")
 
 
+def kept_rows(path: Path, keep_until: int) -> list[dict[str, str]]:
+    """The complete rows of a CSV log up to env step `keep_until`, as a resumed run keeps them; ValueError
+    naming the file and the line if it cannot be read as one."""
+    try:
+        with open(path, newline="") as f:
+            text = f.read()
+        complete = text[: text.rfind("\n") + 1]  # a crash mid-write leaves the last row cut short
+        rows = list(csv.DictReader(io.StringIO(complete)))
+    except (UnicodeDecodeError, csv.Error) as err:  # foreign bytes, a NUL byte
+        raise ValueError(f"{path} is not a CSV log ({err})") from None
+    kept = []
+    for line, row in enumerate(rows, start=2):
+        step = row.get("env_step")
+        if step is None or not step.isdigit():
+            raise ValueError(f"{path}, line {line}: env_step is {step!r}, expected an integer (the header reads "
+                             f"{','.join(rows[0])[:80]!r})")
+        if int(step) <= keep_until:
+            kept.append(row)
+    return kept
+
+
 class CsvLog:
     """An append-only CSV with a header, flushed per row; reopening keeps rows up to `keep_until` only."""
 
     def __init__(self, path: Path, fields: Iterable[str], keep_until: int | None = None) -> None:
         self.fields = tuple(fields)
-        kept = []
-        if path.exists() and keep_until is not None:
-            with open(path, newline="") as f:
-                text = f.read()
-            complete = text[: text.rfind("\n") + 1]  # a crash mid-write leaves the last row cut short
-            kept = [row for row in csv.DictReader(io.StringIO(complete)) if int(row["env_step"]) <= keep_until]
+        kept = kept_rows(path, keep_until) if path.exists() and keep_until is not None else []
         self._file = open(path, "w", newline="")
         self._writer = csv.DictWriter(self._file, self.fields, extrasaction="ignore")
         self._writer.writeheader()

@@ -23,7 +23,8 @@ from trifinger_mj.lifetime import job, mark_launcher, stop_with_launcher
 from trifinger_mj.paths import data_dir
 from trifinger_mj.preflight import check_run_folders, member_configs, member_dirs, refuse, remove_new_job_dir
 from trifinger_mj.run_lock import RunFolderBusy
-from trifinger_mj.training import RunSettingsError, TrainingError, train, train_population
+from trifinger_mj.training import (RunSettingsError, TrainingError, UnreadableCheckpoint, last_good_checkpoint, train,
+                                   train_population)
 
 
 MAX_DIRNAME = 200
@@ -80,14 +81,14 @@ def train_job(cfg: DictConfig, run_dir: Path) -> None:
             return
         summaries = train_population(configs, dirs, records)
     except TrainingError as err:
-        print(f"training stopped: {err}\nthe last good checkpoint is in {run_dir / 'checkpoints'}", file=sys.stderr)
+        print(f"training stopped: {err}; {last_good_checkpoint(run_dir)}", file=sys.stderr)
         raise SystemExit(1) from None
-    except (RunFolderBusy, RunSettingsError) as err:  # a folder taken, or a checkpoint written, since the check
+    except (RunFolderBusy, RunSettingsError, UnreadableCheckpoint) as err:  # changed since the check
         refuse(err)
     failed = [str(d) for d, summary in zip(dirs, summaries) if summary is None]
     if failed:
         print(f"training stopped for {len(failed)} of {len(dirs)} population members (their train.log says why; "
-              f"their last good checkpoints are kept): {', '.join(failed)}", file=sys.stderr)
+              f"their last good checkpoints, where they have one, are kept): {', '.join(failed)}", file=sys.stderr)
         raise SystemExit(1)
     print_next_steps(config, dirs)
 

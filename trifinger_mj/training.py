@@ -39,14 +39,14 @@ import yaml
 from trifinger_mj.agent import RESUME, SAC, ReplayBuffer, load, save
 from trifinger_mj.agent.checkpoint import read_extra
 from trifinger_mj.agent.population import Population
-from trifinger_mj.agent.replay import Batch, MixedReplay
+from trifinger_mj.agent.replay import Batch, MixedReplay, read_replay_state
 from trifinger_mj.config import TrainConfig, changed_settings, config_to_dict
 from trifinger_mj.curriculum import Curriculum
 from trifinger_mj.demonstrations import make_demonstrations
 from trifinger_mj.env import EnvBatch, PhysicsError, Step
 from trifinger_mj.evaluation import GRASP_MEASURES, run_episodes, summarize
 from trifinger_mj.run_lock import RunLock
-from trifinger_mj.run_log import RunLog
+from trifinger_mj.run_log import RunLog, kept_rows
 from trifinger_mj.transfer import apply_transfer, load_source_replay, source_actor
 
 CONFIRM_SEED_OFFSET = 5_000  # stop_at's confirmation episodes: eval.seed + this on (the study's final ones: 20000)
@@ -60,6 +60,72 @@ class TrainingError(RuntimeError):
 
 class RunSettingsError(ValueError):
     """The run folder holds a run with other settings than those asked for; nothing was changed."""
+
+
+class UnreadableCheckpoint(ValueError):
+    """A file the run would read (a checkpoint, its replay buffer, its summary) is damaged; nothing was changed.
+    The message names the file and what to do about it."""
+
+
+REPLAY_ADVICE = ("delete it to resume with an empty buffer (the run then collects agent.learning_starts env steps "
+                 "with its current policy before updating again, so it is no longer exact), or train into another "
+                 "out_dir")
+
+
+def read_summary(path: Path) -> dict[str, Any]:
+    """A finished run's summary.json; UnreadableCheckpoint if it is damaged."""
+    try:
+        summary = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        summary, reason = None, str(err)
+    else:
+        reason = "it is not a run's summary"
+    if isinstance(summary, dict) and isinstance(summary.get("env_steps"), int):
+        return summary
+    raise UnreadableCheckpoint(f"{path} is not a readable run summary ({reason}); delete it and "
+                               f"{path.parent / 'checkpoints' / 'final.pt'}: the run then finishes again from "
+                               "checkpoints/latest.pt")
+
+
+def read_replay(path: Path) -> dict[str, Any]:
+    """A run's saved replay buffer (checkpoints/replay.pt), read whole; UnreadableCheckpoint if it is damaged."""
+    try:
+        return read_replay_state(path)
+    except ValueError as err:
+        raise UnreadableCheckpoint(f"{err}; {REPLAY_ADVICE}") from None
+
+
+def check_replay(path: Path) -> None:
+    """UnreadableCheckpoint if the replay buffer at `path` is damaged; maps its arrays instead of reading them."""
+    try:
+        read_replay_state(path, mmap=True)
+    except ValueError as err:
+        raise UnreadableCheckpoint(f"{err}; {REPLAY_ADVICE}") from None
+
+
+def check_logs(run_dir: Path) -> None:
+    """UnreadableCheckpoint if a CSV log that a resumed run keeps its rows from (episodes.csv, evaluations.csv)
+    cannot be read as one."""
+    for name in ("episodes.csv", "evaluations.csv"):
+        path = Path(run_dir) / name
+        if path.exists():
+            try:
+                kept_rows(path, 0)
+            except ValueError as err:
+                raise UnreadableCheckpoint(f"{err}; repair it, or move it away to resume with a log that starts at "
+                                           "the resume point") from None
+
+
+def is_finished(summary: Mapping[str, Any], config: TrainConfig) -> bool:
+    """Whether a run with this summary is done for `config`: at total_steps or beyond, or stopped by its stop_at."""
+    return stopped_by_rule(summary, config) or summary["env_steps"] >= config.total_steps
+
+
+def stopped_by_rule(summary: Mapping[str, Any], config: TrainConfig) -> bool:
+    """Whether the run ended early on a confirmed evaluation at or above this config's stop_at."""
+    stopped, stop_at = summary.get("stopped"), config.stop_at
+    return bool(stopped) and stop_at is not None and \
+        stopped["confirm"][stopped.get("metric", "fractional_success_mean")] >= stop_at
 
 
 @dataclass
@@ -95,30 +161,28 @@ class Run:
         self.summary_path = self.run_dir / "summary.json"
         self.sync_agent: Callable[[], None] = lambda: None
         self.stopped: str | None = None  # why a population member stopped early
+        self.extending = False  # a finished run asked for more steps: it becomes unfinished once it has resumed
 
     # --- start or resume -----------------------------------------------------------------------------
 
     def finished_summary(self) -> dict[str, Any] | None:
         """The summary of a run finished at `total_steps` or beyond, or None if there is training to do.
 
-        A finished run asked for more steps is extended: its summary goes, and it resumes from its end.
+        A finished run asked for more steps is extended: once `start` has read everything it resumes from,
+        its summary and final checkpoint go, and it resumes from its end.
         """
         if not (self.final.exists() and self.summary_path.exists()):
             return None
         self.check_finished_settings()
-        summary = json.loads(self.summary_path.read_text())
-        stopped, stop_at = summary.get("stopped"), self.config.stop_at
-        stopped_by_rule = bool(stopped) and stop_at is not None and \
-            stopped["confirm"][stopped.get("metric", "fractional_success_mean")] >= stop_at
-        if stopped_by_rule or summary["env_steps"] >= self.config.total_steps:
+        summary = read_summary(self.summary_path)
+        if is_finished(summary, self.config):
             if not self.config.quiet:
                 asked = "" if summary["env_steps"] == self.config.total_steps else \
                     f" (asked for {self.config.total_steps:,})"
-                why = f" by stop_at={stop_at}" if stopped_by_rule else ""
+                why = f" by stop_at={self.config.stop_at}" if stopped_by_rule(summary, self.config) else ""
                 print(f"{self.run_dir} already finished at {summary['env_steps']:,} env steps{why}{asked}; nothing to do")
             return summary
-        self.summary_path.unlink()  # extended: unfinished until it reaches the new total_steps
-        self.final.unlink()
+        self.extending = True
         return None
 
     def check_finished_settings(self) -> None:
@@ -152,6 +216,10 @@ class Run:
         if self.latest.exists():
             notes = self._resume()
             resumed_from = self.progress.env_steps
+            check_logs(self.run_dir)
+            if self.extending:  # everything the resume needs was read: unfinished until the new total_steps
+                self.summary_path.unlink()
+                self.final.unlink()
         else:
             self.transfer_info = apply_transfer(self.agent, config.transfer)
             if self.transfer_info["mode"] != "none":
@@ -251,8 +319,12 @@ class Run:
         self.env.np_random.bit_generator.state = extra["rng"]["env"]
         replay_path = self.checkpoints / "replay.pt"
         if config.save_replay and replay_path.exists():
-            replay = torch.load(replay_path, weights_only=True)
-            self.buffer.load_state_dict(replay)  # another capacity (total_steps changed) keeps the newest
+            replay = read_replay(replay_path)
+            try:
+                self.buffer.load_state_dict(replay)  # another capacity (total_steps changed) keeps the newest
+            except ValueError as err:
+                raise UnreadableCheckpoint(f"{replay_path} does not fit this run's replay buffer ({err}); "
+                                           f"{REPLAY_ADVICE}") from None
             if replay["capacity"] != self.buffer.capacity:
                 return [f"replay buffer of capacity {replay['capacity']:,} loaded into {self.buffer.capacity:,} "
                         f"slots ({len(self.buffer):,} transitions kept)"]
@@ -505,6 +577,15 @@ class Run:
             self.log.close()
 
 
+def last_good_checkpoint(run_dir: Path) -> str:
+    """Where a stopped run's last good checkpoint is, or that it has none yet, for the message that stops it."""
+    latest = Path(run_dir) / "checkpoints" / "latest.pt"
+    if latest.exists():
+        return f"the last good checkpoint is {latest}; rerun to resume from it after changing what diverged"
+    return (f"no checkpoint was written yet ({Path(run_dir)} starts over when rerun); change what diverged, "
+            "e.g. a lower agent.lr, and rerun")
+
+
 def library_versions() -> dict[str, str]:
     """What a run's numbers depend on beyond its settings: the same seed on another MuJoCo or PyTorch
     build trains a run that agrees only to a few digits at first and then drifts apart."""
@@ -680,8 +761,8 @@ def _population_loop(runs: list[Run], population: Population) -> None:
             return step()
         except (TrainingError, PhysicsError, ValueError) as err:  # ValueError: e.g. a diverged policy's NaN action
             runs[k].stopped = str(err)
-            runs[k].log.message(f"member seed={runs[k].config.seed} stopped: {err}; its last good checkpoint is in "
-                                f"{runs[k].checkpoints}; the other members go on")
+            runs[k].log.message(f"member seed={runs[k].config.seed} stopped: {err}; "
+                                f"{last_good_checkpoint(runs[k].run_dir)}; the other members go on")
             active.remove(k)
             return None
 

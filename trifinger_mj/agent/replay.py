@@ -4,6 +4,7 @@ can store n-step returns instead of single transitions."""
 from __future__ import annotations
 
 from collections import deque
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -318,3 +319,23 @@ class MixedReplay:
             self.offline.sample_into(batch, row, 0, n)
         if n < batch_size:
             self.online.sample_into(batch, row, n, batch_size)
+
+
+REPLAY_KEYS = ("obs", "actions", "rewards", "next_obs", "dones", "capacity", "pos", "size", "generator")
+
+
+def read_replay_state(path: str | Path, mmap: bool = False) -> dict:
+    """A ReplayBuffer.state_dict() saved with torch.save; ValueError naming the file if it is damaged (cut
+    short, foreign bytes, or not a replay buffer). With `mmap` the arrays are mapped, not read: a cheap check
+    of the file's structure before a run commits to resuming from it."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
+    except FileNotFoundError:
+        raise
+    except Exception as err:  # torch raises several types for a truncated or foreign file
+        reason = str(err).splitlines()[0].split(". ")[0] if str(err) else type(err).__name__
+        raise ValueError(f"{path} is not a readable replay buffer ({reason})") from None
+    missing = [key for key in REPLAY_KEYS if not isinstance(state, dict) or key not in state]
+    if missing:
+        raise ValueError(f"{path} is not a replay buffer (no {', '.join(map(repr, missing))})")
+    return state

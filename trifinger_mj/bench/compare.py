@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from trifinger_mj import analyze, metrics, stats
+from trifinger_mj.paths import FolderError, check_creatable
 
 ENDPOINTS = {  # name: what it is
     "jump": "zero-shot, before any update",
@@ -101,8 +102,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         table = compare(args.a, args.b, args.paired)
-    except ValueError as err:
-        parser.error(str(err))
+        if args.out:
+            check_creatable(args.out.parent, "--out's folder")
+    except (ValueError, FolderError) as err:  # one line, naming the file: not the usage text
+        print(f"bench compare: {err}", file=sys.stderr)
+        return 2
     print(table, end="")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

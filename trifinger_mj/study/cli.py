@@ -26,7 +26,7 @@ from trifinger_mj.study import report
 from trifinger_mj.study.definition import StudyError, load_study, study_path
 from trifinger_mj.study.plan import build_plan, select
 from trifinger_mj.study.progress import dry_run_text, summary_text
-from trifinger_mj.study.run import run_study
+from trifinger_mj.study.run import acquire_locks, release_locks, run_study, study_locks
 from trifinger_mj.study.state import stale_exports
 
 
@@ -52,8 +52,13 @@ def main(argv: list[str] | None = None) -> int:
         results_dir = args.results or Path("results") / study.name
         plan = build_plan(study, runs_dir, results_dir, args.docs,
                           use_cache=args.dry_run or args.status or args.report_only)
-        if args.report_only:
-            path = report.build_report(study, results_dir, args.docs, stale_exports(plan))
+        if args.report_only:  # not while a study exports into these results or writes this report
+            locks = study_locks(plan)[1:]
+            acquire_locks(locks)
+            try:
+                path = report.build_report(study, results_dir, args.docs, stale_exports(plan))
+            finally:
+                release_locks(lock for lock, _ in locks)
             print(f"report: {path} (from {results_dir})")
             return 0
         runs = select(plan, args.select)

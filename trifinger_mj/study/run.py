@@ -363,27 +363,72 @@ def _latest_mtime(paths: Iterable[Path]) -> float:
     return max((p.stat().st_mtime for p in paths if p.exists()), default=0.0)
 
 
-def _acquire(lock: Path) -> None:
-    lock.parent.mkdir(parents=True, exist_ok=True)
+STUDY_LOCK = ".study.lock"
+
+
+def study_locks(plan: Plan) -> list[tuple[Path, str]]:
+    """The lock files a study process holds while it runs, each with what a second process is told the first
+    is doing: its runs folder, its results folder (exported into), and its report (other studies' reports may
+    share the docs folder)."""
+    return [(plan.runs_dir / STUDY_LOCK, f"working on {plan.runs_dir}"),
+            (plan.results_dir / STUDY_LOCK, f"exporting to {plan.results_dir}"),
+            (plan.docs_dir / f".{plan.study.report_name}{STUDY_LOCK}",
+             f"writing {plan.docs_dir / plan.study.report_name}.md")]
+
+
+def acquire_locks(locks: list[tuple[Path, str]]) -> None:
+    """Take every lock or none: StudyError naming the process that holds one (checked for all before any folder
+    is made), or a folder that cannot be made."""
+    for path, doing in locks:
+        pid = _holder(path)
+        if pid is not None:
+            raise StudyError(f"another study process (pid {pid}) is {doing}; wait for it, or use --status")
+    taken: list[Path] = []
     try:
-        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-    except FileExistsError:
+        for path, doing in locks:
+            _acquire(path, doing)
+            taken.append(path)
+    except BaseException:
+        release_locks(taken)
+        raise
+
+
+def release_locks(paths: Iterable[Path]) -> None:
+    for path in paths:
+        path.unlink(missing_ok=True)
+
+
+def _holder(lock: Path) -> int | None:
+    """The pid of the live study process (not this one) that holds `lock`, or None."""
+    try:
+        pid = int(lock.read_text().strip() or 0)
+    except (OSError, ValueError):
+        return None
+    return pid if alive(pid) and pid != os.getpid() else None
+
+
+def _acquire(lock: Path, doing: str) -> None:
+    try:
+        lock.parent.mkdir(parents=True, exist_ok=True)
         try:
-            pid = int(lock.read_text().strip() or 0)
-        except (OSError, ValueError):
-            pid = 0
-        if alive(pid) and pid != os.getpid():
-            raise StudyError(f"another study process (pid {pid}) is working on {lock.parent}; wait for it, or "
-                             "use --status") from None
-        lock.unlink(missing_ok=True)
-        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            pid = _holder(lock)
+            if pid is not None:
+                raise StudyError(f"another study process (pid {pid}) is {doing}; wait for it, or use --status") from None
+            lock.unlink(missing_ok=True)  # left by a process that died
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except OSError as err:
+        raise StudyError(f"cannot write {lock.parent} ({err.strerror or err}): choose another folder with --runs, "
+                         "--results or --docs") from None
     os.write(fd, str(os.getpid()).encode())
     os.close(fd)
 
 
 def run_study(plan: Plan, runs: list[RunSpec]) -> int:
-    lock = plan.runs_dir / ".study.lock"
-    _acquire(lock)
+    locks = study_locks(plan)
+    acquire_locks(locks)
+    lock = locks[0][0]
     if plan.cache is not None:
         (plan.runs_dir / PLAN_CACHE).write_text(json.dumps(plan.cache))
     runner = Runner(plan, lock)
@@ -413,7 +458,7 @@ def run_study(plan: Plan, runs: list[RunSpec]) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
         (plan.runs_dir / ".study_state.json").unlink(missing_ok=True)
-        lock.unlink(missing_ok=True)
+        release_locks(lock for lock, _ in locks)
     if runner.stopping:
         print("stopped: the runs in progress wrote checkpoints; rerun the same command to continue", file=sys.stderr)
         return 130
