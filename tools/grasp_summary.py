@@ -18,9 +18,9 @@ import math
 import sys
 from pathlib import Path
 
-import yaml
 
 from trifinger_mj.stats import one_sample
+from trifinger_mj.yaml_files import load_yaml
 
 MEASURES = ("grasp_success", "tips_on_block", "enclosed_share", "block_displacement", "block_path", "lift_max",
             "return", "return_distance", "return_block_motion", "return_approach")
@@ -36,7 +36,7 @@ def run_row(run_dir: Path) -> dict[str, object]:
     if results["meta"].get("task") != "grasp" or "in" not in results["splits"]:
         raise SystemExit(f"{results_path}: not an in-distribution evaluation of a grasp run "
                          f"(task {results['meta'].get('task')!r}, splits {sorted(results['splits'])})")
-    config = yaml.safe_load((run_dir / "config.yaml").read_text())
+    config = load_yaml(run_dir / "config.yaml")
     summary = json.loads((run_dir / "summary.json").read_text())
     split = results["splits"]["in"]
     return {"seed": config["seed"], "env_steps": summary["env_steps"],

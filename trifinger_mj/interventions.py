@@ -10,10 +10,10 @@ from functools import cache
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
 
 from trifinger_mj.paths import asset
 from trifinger_mj.sim import DEFAULT_BLOCK_SIZE, FLOOR_HEIGHT, NUM_JOINTS, TriFingerSim
+from trifinger_mj.yaml_files import load_yaml
 
 # Name -> dimension. Positions are cylindrical (r, theta); goal_position adds the centre height z.
 # A goal resting on the table is spelled the same in every space: z = NaN (None in YAML), z left out
@@ -136,8 +136,7 @@ def _checked(name: str, rng: Range) -> Range:
 
 @cache
 def _spaces_file() -> dict[str, Any]:
-    with open(asset("spaces.yaml")) as f:
-        return yaml.safe_load(f)
+    return load_yaml(asset("spaces.yaml"))
 
 
 def _resolve(section: str, name: str, seen: tuple[str, ...] = ()) -> Space:

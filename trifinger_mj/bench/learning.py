@@ -41,10 +41,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
 from trifinger_mj.bench import choices
 from trifinger_mj.lifetime import child_env
+from trifinger_mj.yaml_files import load_yaml
 
 EVAL_EVERY, EVAL_EPISODES = 10_000, 20  # during training, on the evaluation seeds of the run's config
 HELD_OUT_SEED = 20_000  # the final evaluation's first seed: episodes no evaluation during training saw
@@ -105,7 +105,7 @@ def rate_command(folder: Path, variant: str, steps: int) -> list[str]:
 
 def learning_rate_of(run: Path) -> float:
     """Env steps/s of a run from the end of its warm-up (agent.learning_starts) to its last episode."""
-    starts = yaml.safe_load((run / "config.yaml").read_text())["agent"]["learning_starts"]
+    starts = load_yaml(run / "config.yaml")["agent"]["learning_starts"]
     steps, wall = episode_clock(run)
     after = steps >= starts
     if after.sum() < 2:
@@ -116,7 +116,7 @@ def learning_rate_of(run: Path) -> float:
 
 def check_options(run: Path) -> str | None:
     """Why a rate run did not train with its agent settings, or None: its replay buffer shows the returns."""
-    n_step = yaml.safe_load((run / "config.yaml").read_text())["agent"]["n_step"]
+    n_step = load_yaml(run / "config.yaml")["agent"]["n_step"]
     stored = torch.load(run / "checkpoints" / "replay.pt", weights_only=True).get("n_step", 1)
     if stored != n_step:
         return (f"{run}: agent.n_step={n_step} but its replay buffer stored {stored}-step returns: the training "

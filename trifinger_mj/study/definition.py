@@ -8,9 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-import yaml
-
 from trifinger_mj.paths import data_dir
+from trifinger_mj.yaml_files import YamlFileError, load_yaml
 
 
 TARGET_TASKS = ("size", "goal", "mass")  # the paper's tasks 1, 2, 3
@@ -193,9 +192,9 @@ def load_study(path: Path) -> Study:
         known = sorted(p.stem for p in (data_dir("conf") / "study").glob("*.yaml"))
         raise StudyError(f"{path}: no such study file (studies in conf/study/: {', '.join(known)})")
     try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise StudyError(f"{path}: not valid YAML: {err}") from None
+        raw = load_yaml(path)
+    except YamlFileError as err:
+        raise StudyError(str(err)) from None
     where = str(path)
     raw = _check_keys(raw, TOP_KEYS, where)
 

@@ -15,6 +15,7 @@ import yaml
 
 from trifinger_mj.study.plan import Plan, RunSpec
 from trifinger_mj.study.state import eval_state, run_done, run_settings_problem, trained_steps
+from trifinger_mj.yaml_files import load_yaml
 
 
 CURVE_FIELDS = ("env_step", "episodes", "stage", "fractional_success", "mean_fractional_success", "success",
@@ -105,7 +106,7 @@ def export_run(plan: Plan, run: RunSpec) -> bool:
     record = extra.get("record") or extra.get("config") if isinstance(extra, dict) else None
     overrides = (src / ".hydra" / "overrides.yaml")
     config = {"run": {"key": run.key, "command": "python " + shlex.join(plan.train_command(run)[1:]),
-                      "overrides": yaml.safe_load(overrides.read_text()) if overrides.exists() else None},
+                      "overrides": load_yaml(overrides) if overrides.exists() else None},
               "config": record}
     changed |= _write_if_changed(out / "config.yaml", _portable(yaml.safe_dump(config, sort_keys=False).encode()))
     return changed

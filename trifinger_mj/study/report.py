@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from trifinger_mj import analyze, stats
 from trifinger_mj.study import claims
 from trifinger_mj.study.definition import Study, load_study, strategy_of, study_path
+from trifinger_mj.yaml_files import load_yaml
 
 TASK_TITLES = {"size": "task 1 (random size)", "goal": "task 2 (random goal)", "mass": "task 3 (random mass, hidden)"}
 TASK_NUMBERS = {"size": 1, "goal": 2, "mass": 3}
@@ -299,7 +299,7 @@ def transfer_text(run: analyze.Run) -> str | None:
     config = run.path / "config.yaml"
     if not loaded or not loaded.get("parts") or not config.exists():
         return None
-    t = yaml.safe_load(config.read_text())["config"]["transfer"]
+    t = load_yaml(config)["config"]["transfer"]
     bits = ["loads the source's " + ", ".join(loaded["parts"])]
     if t.get("replay"):
         bits.append(f"its replay buffer, {t.get('replay_fraction', 0.5):.0%} of every batch")
@@ -327,7 +327,7 @@ def transfer_lines(tasks: dict[str, TaskData]) -> list[str]:
             if text is not None:
                 ways.setdefault(text, []).append(f"{condition} (task {TASK_NUMBERS[task]})")
             elif (runs[0].path / "config.yaml").exists():
-                agent = yaml.safe_load((runs[0].path / "config.yaml").read_text())["config"].get("agent", {})
+                agent = load_yaml(runs[0].path / "config.yaml")["config"].get("agent", {})
                 fresh_layer_norm.add(bool(agent.get("critic_layer_norm", False)))
     if not ways:
         return []

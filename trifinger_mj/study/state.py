@@ -7,11 +7,11 @@ import json
 import os
 from pathlib import Path
 
-import yaml
 
 from trifinger_mj.lifetime import alive
 from trifinger_mj.run_lock import holder
 from trifinger_mj.study.plan import Plan, RunSpec
+from trifinger_mj.yaml_files import load_yaml
 
 
 def trained_steps(run: RunSpec) -> int:
@@ -56,8 +56,8 @@ def _export_problem(plan: Plan, run: RunSpec) -> str | None:
     out = plan.results_dir / run.export_key
     try:
         summary = json.loads((out / "summary.json").read_text())
-        changed = _settings_changed(yaml.safe_load((out / "config.yaml").read_text())["config"], run)
-    except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError):
+        changed = _settings_changed(load_yaml(out / "config.yaml")["config"], run)
+    except (OSError, ValueError, KeyError, TypeError):
         return "not exported"
     # Settings first: an export of other settings is another experiment, whatever its length (stale_exports).
     if changed:
@@ -117,8 +117,8 @@ def run_settings_problem(run: RunSpec) -> str | None:
     """The settings a run folder's run differs in from the plan's (a run an older version of the study left in
     a folder of the same name), or None: such a run is no result of this plan, finished or not."""
     try:
-        changed = _settings_changed(yaml.safe_load((run.run_dir / "config.yaml").read_text()), run)
-    except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError):
+        changed = _settings_changed(load_yaml(run.run_dir / "config.yaml"), run)
+    except (OSError, ValueError, KeyError, TypeError):
         return None  # not started, or not readable: the run's own start says what is wrong
     if not changed:
         return None
