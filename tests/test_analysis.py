@@ -10,7 +10,10 @@ from trifinger_mj import analyze, evaluate
 from trifinger_mj.evaluation import settle_times
 from trifinger_mj.training import train
 
-from test_training import tiny_config, tiny_task
+from helpers import tiny_config, tiny_task
+
+pytestmark = pytest.mark.integration
+
 
 
 def write_run(path, values, stage_switch=None, source_steps=0):

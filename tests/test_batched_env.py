@@ -8,6 +8,8 @@ import pytest
 
 from trifinger_mj.env import EnvBatch, TriFingerEnv
 
+pytestmark = pytest.mark.unit
+
 K = 3
 EPISODE_STEPS = 25  # episode_seconds=1.0 at 25 Hz
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # everything the next physics step depends on

@@ -8,6 +8,8 @@ import pytest
 from trifinger_mj import stats
 from trifinger_mj.bench import compare
 
+pytestmark = pytest.mark.unit
+
 
 def _export(folder, seed, late, jump, final, budget=1000):
     """A run as the study exports it: a binned curve at 0.1 until 70 % of the budget, then `late`."""

@@ -9,6 +9,8 @@ import pytest
 
 from trifinger_mj.bench import finetune
 
+pytestmark = pytest.mark.unit
+
 
 def _run(folder, zero_shot, episodes, evaluations, eval_every=2500):
     folder.mkdir(parents=True)

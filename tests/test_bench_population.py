@@ -10,6 +10,8 @@ from trifinger_mj.agent.population import Population
 from trifinger_mj.bench import population as bench
 from trifinger_mj.bench.train import compose
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.mark.parametrize("members, learner", [(0, SAC), (3, Population)])
 def test_update_seconds_times_the_updates_of_one_agent_or_of_a_population(monkeypatch, members, learner):

@@ -5,7 +5,10 @@ import pytest
 from trifinger_mj.bench import train as bench
 from trifinger_mj.env import TriFingerEnv
 
-from test_training import tiny_config
+from helpers import tiny_config
+
+pytestmark = pytest.mark.integration
+
 
 
 def test_part_timer_counts_nested_time_once(monkeypatch):

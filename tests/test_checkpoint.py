@@ -10,6 +10,8 @@ import torch
 
 from trifinger_mj.agent import POLICY_ONLY, RESUME, SAC, WHOLE_MODEL, ReplayBuffer, SACConfig, load, save
 
+pytestmark = pytest.mark.unit
+
 CONFIG = SACConfig(device="cpu", hidden_sizes=(32, 32), batch_size=16, buffer_size=1000)
 OBS = np.random.default_rng(1).standard_normal((20, 56)).astype(np.float32)
 

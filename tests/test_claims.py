@@ -18,6 +18,8 @@ from trifinger_mj.study import report as study_report
 from trifinger_mj.study.definition import load_study
 from trifinger_mj.study.export import CURVE_FIELDS, binned_curve
 
+pytestmark = pytest.mark.unit
+
 SMALL = data_dir("conf") / "study" / "small.yaml"
 EPISODES, STEPS = 400, 125  # a 50 k-step budget of 125-step episodes
 

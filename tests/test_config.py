@@ -18,7 +18,10 @@ from trifinger_mj.evaluation import EvalConfig
 from trifinger_mj.preflight import remove_new_job_dir
 from trifinger_mj.transfer import TransferConfig, resolve_source
 
-from test_train_cli import composed
+from helpers import composed
+
+pytestmark = pytest.mark.unit
+
 
 TASK = TaskConfig("fixed", env={"episode_seconds": 1.0}, stages={"advanced": "paper_fixed"})
 NAN, INF = math.nan, math.inf

@@ -4,6 +4,8 @@ import pytest
 
 from trifinger_mj.curriculum import Curriculum, CurriculumConfig
 
+pytestmark = pytest.mark.unit
+
 
 def test_fixed_schedule_switches_at_the_first_episode_end_after_each_point():
     curriculum = Curriculum(CurriculumConfig("three", ("preliminary", "intermediate", "advanced"), (1000, 2000)), 3000)

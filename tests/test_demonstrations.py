@@ -20,9 +20,10 @@ from trifinger_mj.scripted import ScriptedGrasp, ScriptedPush
 from trifinger_mj.training import Run, train
 from trifinger_mj.transfer import TransferConfig
 
-from test_population import assert_members_update_as_alone
-from test_training import _interrupt_at, tiny_config, tiny_task
-from test_transfer_modes import update_alike
+from helpers import assert_members_update_as_alone, interrupt_at, tiny_config, tiny_task, update_alike
+
+pytestmark = pytest.mark.integration
+
 
 
 def grasp_env(**env) -> TriFingerEnv:
@@ -98,7 +99,7 @@ def test_a_run_samples_its_demonstrations_and_resumes_exactly(tmp_path, monkeypa
 
     summary = train(config, tmp_path / "straight")
     assert summary["demonstrations"]["grasp_success_mean"] == 1.0
-    _interrupt_at(monkeypatch, 150)
+    interrupt_at(monkeypatch, 150)
     with pytest.raises(SystemExit):
         train(config, tmp_path / "interrupted")
     monkeypatch.undo()

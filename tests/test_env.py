@@ -10,6 +10,8 @@ from gymnasium.utils.env_checker import check_env
 from trifinger_mj.env import PhysicsError, TriFingerEnv
 from trifinger_mj.sim import REST_JOINT_POSITIONS
 
+pytestmark = pytest.mark.unit
+
 ENV_IDS = ["TriFingerPush-v0", "TriFingerPushFixed-v0", "TriFingerPushSize-v0", "TriFingerPushGoal-v0",
            "TriFingerPushMass-v0", "TriFingerGrasp-v0"]
 

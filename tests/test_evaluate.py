@@ -10,7 +10,10 @@ from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import run_episodes
 from trifinger_mj.training import train
 
-from test_training import tiny_config, tiny_task
+from helpers import tiny_config, tiny_task
+
+pytestmark = pytest.mark.integration
+
 
 
 @pytest.fixture(scope="module")

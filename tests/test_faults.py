@@ -20,8 +20,10 @@ from trifinger_mj import analyze, evaluate
 from trifinger_mj.bench import __main__ as bench
 from trifinger_mj.study import cli as study_cli
 
-from test_run_folder import hold_lock, tree
-from test_train_cli import TINY, run_cli
+from helpers import TINY, hold_lock, run_cli, tree
+
+pytestmark = pytest.mark.system
+
 
 DAMAGES: dict[str, Callable[[bytes], bytes]] = {
     "cut short": lambda data: data[: max(1, len(data) // 3)],

@@ -7,6 +7,8 @@ import pytest
 from trifinger_mj import interventions as iv
 from trifinger_mj.sim import FLOOR_HEIGHT
 
+pytestmark = pytest.mark.unit
+
 PI = np.pi
 
 

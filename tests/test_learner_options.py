@@ -18,7 +18,10 @@ from trifinger_mj.agent.population import Population
 from trifinger_mj.agent.replay import Batch
 from trifinger_mj.agent.sac import td_target
 
-from test_population import assert_members_update_as_alone
+from helpers import TINY_AGENT, assert_members_update_as_alone, tiny_config
+
+pytestmark = pytest.mark.integration
+
 
 CPU = SACConfig(device="cpu", hidden_sizes=(16, 16), batch_size=8, buffer_size=1000, lr=1e-2)
 CROSSQ = dict(crossq=True, tau=1.0, policy_delay=3, adam_beta1=0.5)  # CrossQ's recipe
@@ -429,7 +432,6 @@ def test_a_population_refuses_what_it_does_not_batch_naming_the_setting(override
 @pytest.mark.parametrize("variant", ["layer_norm", "crossq"])
 def test_the_options_train_with_another_update_rate_and_batch_size(variant, tmp_path):
     """updates_per_step and batch_size, the loop's trade-off, with each option: 2 updates of batch 16 per step."""
-    from test_training import TINY_AGENT, tiny_config
 
     from trifinger_mj.training import train
 
@@ -443,8 +445,6 @@ def test_the_loop_trains_and_resumes_with_an_n_step_buffer(tmp_path, monkeypatch
     """As it will once trifinger_mj/training.py builds its buffer with n_step and gamma (docs/agent.md): here
     that one change is patched in. A run stopped and resumed keeps its n-step rows and waiting transitions."""
     import functools
-
-    from test_training import TINY_AGENT, tiny_config
 
     from trifinger_mj import training
 

@@ -6,6 +6,8 @@ import pytest
 
 from trifinger_mj import metrics
 
+pytestmark = pytest.mark.unit
+
 STEPS = np.arange(1, 101) * 100.0  # 100 episodes of 100 steps
 
 

@@ -21,7 +21,10 @@ from trifinger_mj.evaluation import EvalConfig
 from trifinger_mj.run_log import RunLog
 from trifinger_mj.training import EXIT_CODE_PREEMPTED, train, train_population
 
-from test_training import read_csv, tiny_config, tiny_task
+from helpers import assert_members_update_as_alone, evaluate_return, read_csv, stacked, tiny_config, tiny_task
+
+pytestmark = pytest.mark.integration
+
 
 CPU = SACConfig(device="cpu", hidden_sizes=(16, 16), batch_size=8, buffer_size=1000)
 
@@ -31,30 +34,6 @@ def random_batches(members: int, seed: int, obs_dim: int = 5, act_dim: int = 2, 
     return [Batch(torch.randn(size, obs_dim, generator=g), torch.rand(size, act_dim, generator=g) * 2 - 1,
                   torch.randn(size, generator=g), torch.randn(size, obs_dim, generator=g),
                   (torch.rand(size, generator=g) > 0.8).float()) for _ in range(members)]
-
-
-def stacked(batches: list[Batch]) -> Batch:
-    return Batch(*(torch.stack(parts) for parts in zip(*batches)))
-
-
-def assert_members_update_as_alone(agents: list[SAC], make_batch, updates: int) -> tuple[Population, list[SAC]]:
-    """A population of `agents` and copies of them alone, each given `updates` updates on the same batches
-    (make_batch(n, k): member k's n-th); each member's networks must end as its copy's. The caller sets the
-    policy noise to zero, so that both sides draw the same actions. Returns the population and the copies."""
-    singles = [copy.deepcopy(a) for a in agents]
-    population = Population(agents)
-    for n in range(updates):
-        batches = [make_batch(n, k) for k in range(len(agents))]
-        for single, batch in zip(singles, batches):
-            single.update(batch)
-        population.update(stacked(batches))
-    for k, single in enumerate(singles):
-        member = copy.deepcopy(agents[k])
-        population.copy_member_to(k, member)
-        for part in ("actor", "critic", "critic_target"):
-            for (name, a), b in zip(getattr(single, part).state_dict().items(), getattr(member, part).state_dict().values()):
-                torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6, msg=f"member {k} {part}.{name}")
-    return population, singles
 
 
 @pytest.mark.parametrize("learn_alpha", [True, False])
@@ -134,7 +113,6 @@ def test_pendulum_is_learned_by_every_member():
     Seeds 0-3 reached -140 to -145 each (a single agent: about -140); random actions score -1200 to -1500.
     5000 steps is the edge of learning in this loop: there, seeds 0-3 ended at -654, -372, -141, -141, and
     four single agents stepped alike at -146, -506, -143, -142 (2026-12-24)."""
-    from test_sac import evaluate
 
     members, steps = 4, 7000
     config = SACConfig(gamma=0.99, tau=0.01, lr=1e-3, batch_size=128, buffer_size=steps, hidden_sizes=(64, 64),
@@ -163,7 +141,7 @@ def test_pendulum_is_learned_by_every_member():
             population.update(batch)
     for k, env in enumerate(envs):
         population.copy_member_to(k, agents[k])
-        assert evaluate(agents[k], env) > -400.0, f"member {k}"
+        assert evaluate_return(agents[k], env) > -400.0, f"member {k}"
 
 
 # --- the training loop ---------------------------------------------------------------------------

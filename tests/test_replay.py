@@ -8,6 +8,8 @@ import torch
 
 from trifinger_mj.agent import ReplayBuffer
 
+pytestmark = pytest.mark.unit
+
 
 def add_steps(buffer: ReplayBuffer, start: int, count: int, terminated=False, truncated=False) -> None:
     """Transitions whose observation is filled with their step number, one at a time."""

@@ -4,7 +4,6 @@ for a run and its sweep, extension in place, TensorBoard without duplicates."""
 
 from __future__ import annotations
 
-import os
 import shutil
 import signal
 import subprocess
@@ -19,60 +18,11 @@ from trifinger_mj.run_lock import RunFolderBusy, RunLock, holder
 from trifinger_mj.run_log import CsvLog
 from trifinger_mj.training import train
 
-from test_train_cli import TINY, assert_config_error, run_cli
-from test_training import _tensorboard_steps, crash_at, read_csv, tiny_config
+from helpers import (CONF, TINY, assert_config_error, crash_at, descendants, hold_lock, read_csv, run_cli,
+                     tensorboard_steps, tiny_config, tree, wait_until_gone)
 
-HOLD_LOCK = "import sys, time; from trifinger_mj.run_lock import RunLock\nwith RunLock(sys.argv[1]):\n" \
-            "    print('locked', flush=True); time.sleep(60)"
+pytestmark = pytest.mark.system
 
-
-def hold_lock(run_dir: Path) -> subprocess.Popen:
-    holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(run_dir)], stdout=subprocess.PIPE, text=True)
-    assert holder.stdout.readline().strip() == "locked"
-    return holder
-
-
-def tree(root: Path) -> dict[str, bytes | None]:
-    """Every folder (None) and file (its bytes) under `root`."""
-    return {str(p.relative_to(root)): None if p.is_dir() else p.read_bytes() for p in sorted(root.rglob("*"))}
-
-
-def descendants(pid: int) -> list[int]:
-    """The processes below `pid` now (children, theirs, ...), from /proc."""
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            children.setdefault(int(stat[stat.rindex(")") + 2:].split()[1]), []).append(int(entry))
-    found, todo = [], [pid]
-    while todo:
-        for child in children.get(todo.pop(), []):
-            found.append(child)
-            todo.append(child)
-    return found
-
-
-def alive(pid: int) -> bool:
-    """Running (a zombie, dead but not yet reaped, is not)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat[stat.rindex(")") + 2] != "Z"
-
-
-def wait_until_gone(pids: list[int], seconds: float) -> list[int]:
-    """Wait up to `seconds` for `pids` to end; SIGKILL and return those still alive then (the test's own)."""
-    deadline = time.monotonic() + seconds
-    while any(alive(p) for p in pids) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    left = [p for p in pids if alive(p)]
-    for p in left:
-        os.kill(p, signal.SIGKILL)
-    return left
 
 
 def test_a_second_process_fails_at_once_and_a_killed_ones_lock_is_taken_over(tmp_path):
@@ -248,7 +198,7 @@ def test_a_run_killed_before_its_first_checkpoint_leaves_no_duplicate_points(tmp
     crash_at(monkeypatch, 50, tiny_config(), tmp_path)
     time.sleep(1.1)  # event files are ordered by their creation second (see test_training)
     train(tiny_config(), tmp_path)
-    steps = _tensorboard_steps(tmp_path, "train/critic_loss")
+    steps = tensorboard_steps(tmp_path, "train/critic_loss")
     assert steps == sorted(set(steps)) and steps[0] == 50
 
 
@@ -301,8 +251,6 @@ def test_a_rerun_population_fine_tune_keeps_each_members_own_source(tmp_path):
 def test_the_check_before_a_multirun_sees_each_members_own_source():
     # What on_multirun_start checks: the jobs as the basic sweeper launches them, ${seed} still unresolved.
     from hydra import compose, initialize_config_dir
-
-    from test_train_cli import CONF
     from trifinger_mj.preflight import member_record, sweep_jobs
 
     overrides = [*TINY, "transfer=whole_paper", "population=2", "seed=0", 'transfer.source="/src/seed=${seed}"']

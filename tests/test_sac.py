@@ -14,6 +14,10 @@ import torch
 from trifinger_mj.agent import PRESETS, SAC, Actor, ReplayBuffer, SACConfig, TwinQ, from_preset, resolve_device
 from trifinger_mj.agent.sac import actor_loss, adam_step, critic_loss, polyak_update, td_target, temperature_loss
 
+from helpers import evaluate_return
+
+pytestmark = pytest.mark.unit
+
 CPU = SACConfig(device="cpu", hidden_sizes=(32, 32), batch_size=16, buffer_size=1000)
 
 
@@ -446,19 +450,7 @@ def test_cuda_graph_update_matches_eager_updates():
 # --- learning ------------------------------------------------------------------------------------
 
 
-def evaluate(agent: SAC, env: gym.Env, episodes: int = 5) -> float:
-    returns = []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=1000 + episode)
-        total, done = 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, _ = env.step(agent.act(obs, deterministic=True))
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-    return float(np.mean(returns))
-
-
+@pytest.mark.integration  # a learning run, not a unit
 def test_learns_pendulum():
     """5000 env steps, 4000 updates: about 20 s here. A random policy scores about -1200 to -1500;
     seeds 0-6 all reached about -140 with these settings, so -400 leaves a wide margin."""
@@ -481,4 +473,4 @@ def test_learns_pendulum():
             obs, _ = env.reset()
         if step >= config.learning_starts:
             agent.update(buffer.sample(config.batch_size))
-    assert evaluate(agent, env) > -400.0
+    assert evaluate_return(agent, env) > -400.0

@@ -4,6 +4,8 @@ from trifinger_mj.env import TriFingerEnv
 from trifinger_mj.evaluation import run_episodes
 from trifinger_mj.scripted import ScriptedGrasp, ScriptedPush, main
 
+pytestmark = pytest.mark.unit
+
 
 def test_a_slow_scripted_push_puts_the_block_on_the_goal():
     # A check of the physics as much as of the script: contacts, friction and torque limits must let two

@@ -17,6 +17,8 @@ from trifinger_mj.sim import (
     normalized_to_joint_targets,
 )
 
+pytestmark = pytest.mark.unit
+
 SPEC_REST_TIPS_XY = np.array([[-0.0595, 0.1586], [0.1671, -0.0278], [-0.1077, -0.1308]])
 SPEC_REST_TIP_Z = 0.0669
 

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 from scipy import stats as scipy_stats
 
-from trifinger_mj import metrics, stats
+from trifinger_mj import stats
+
+pytestmark = pytest.mark.unit
 
 A = [0.61, 0.55, 0.70, 0.48, 0.66]
 B = [0.42, 0.51, 0.30, 0.47, 0.39]

@@ -28,14 +28,17 @@ from trifinger_mj.paths import data_dir
 from trifinger_mj.study import report as study_report
 from trifinger_mj.study.cli import main
 from trifinger_mj.study.definition import load_study
-from trifinger_mj.study.export import CURVE_FIELDS, TRANSFER_CHECKPOINT, _portable, binned_curve, export_run
+from trifinger_mj.study.export import TRANSFER_CHECKPOINT, _portable, binned_curve, export_run
 from trifinger_mj.study.plan import PLAN_CACHE, RunSpec, build_plan, launch_units, sweeps
 from trifinger_mj.study.progress import dry_run_text, summary_text
 from trifinger_mj.study.run import Runner
 from trifinger_mj.study.schedule import makespan_with_needs
 from trifinger_mj.study.state import export_problem, finished, run_settings_problem, stale_exports, eval_state, last_step, run_done, run_state
 
-from test_run_folder import descendants, hold_lock, wait_until_gone
+from helpers import descendants, hold_lock, wait_until_gone
+
+pytestmark = pytest.mark.system
+
 
 TINY = data_dir("conf") / "study" / "tiny.yaml"
 SMALL = data_dir("conf") / "study" / "small.yaml"

@@ -17,6 +17,8 @@ from trifinger_mj.task import (
     overlap,
 )
 
+pytestmark = pytest.mark.unit
+
 
 def normalize(x, low, high):
     low, high = np.asarray(low, float), np.asarray(high, float)

@@ -8,29 +8,15 @@ import sys
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
-from trifinger_mj.paths import data_dir
-from trifinger_mj.config import config_from_dict
+from helpers import CONF, TINY, assert_config_error, composed, run_cli
 
-CONF = data_dir("conf")
+pytestmark = pytest.mark.system
+
 TASKS = sorted(p.stem for p in (CONF / "task").glob("*.yaml"))
 CURRICULA = sorted(p.stem for p in (CONF / "curriculum").glob("*.yaml"))
 AGENTS = sorted(p.stem for p in (CONF / "agent").glob("*.yaml"))
 EXPERIMENTS = sorted(str(p.relative_to(CONF / "experiment").with_suffix("")) for p in (CONF / "experiment").rglob("*.yaml"))
-TINY = ["total_steps=200", "task.env.episode_seconds=1.0", "agent.hidden_sizes=[32,32]", "agent.batch_size=32",
-        "agent.learning_starts=50", "agent.buffer_size=1000", "agent.device=cpu", "eval.episodes=1", "eval.every=0",
-        "log_every=50", "checkpoint_every=100"]
-
-
-def composed(overrides):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose("config", overrides=overrides, return_hydra_config=True)
-        # Resolve outside a Hydra run: the run-dir interpolations need hydra.runtime, not wanted here.
-        cfg = OmegaConf.to_container(cfg, resolve=False)
-    cfg.pop("hydra")
-    return config_from_dict(OmegaConf.to_container(OmegaConf.create(cfg), resolve=True))
 
 
 def test_option_lists_are_complete():
@@ -101,21 +87,6 @@ def test_quickstart_is_the_causalworld_actions_preset_plus_the_rate_limit_and_lr
     assert (quick.task.stages, quick.total_steps, quick.eval) == (base.task.stages, base.total_steps, base.eval)
     # The fine-tuning targets keep CausalWorld's interface, so their pre-training does too.
     assert composed(["+experiment=small/pretrain_fixed"]).task.env["max_target_step"] is None
-
-
-def run_cli(args, cwd, check=True):
-    result = subprocess.run([sys.executable, "-m", "trifinger_mj.train", *args], cwd=cwd, capture_output=True,
-                            text=True, timeout=300)
-    if check:
-        assert result.returncode == 0, result.stderr[-3000:]
-    return result
-
-
-def assert_config_error(result, message):
-    """Exit status 2 and one line on stderr that names the value: no traceback, no Hydra report."""
-    lines = result.stderr.strip().splitlines()
-    assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr[-2000:]
-    assert lines[0].startswith("config error") and "Traceback" not in result.stderr
 
 
 @pytest.mark.parametrize("overrides, message", [

@@ -1,10 +1,7 @@
 """The training loop on tiny budgets: logs, checkpoints, resume, transfer, curricula and the stop conditions."""
 
-import csv
 import dataclasses
 import json
-import os
-import signal
 import time
 
 import mujoco
@@ -13,35 +10,16 @@ import pytest
 import torch
 
 from trifinger_mj.agent import SAC, SACConfig
-from trifinger_mj.curriculum import STAGE_NAMES, CurriculumConfig
+from trifinger_mj.curriculum import CurriculumConfig
 from trifinger_mj.env import PhysicsError, TriFingerEnv
 from trifinger_mj.evaluation import EvalConfig
-from trifinger_mj.run_log import RunLog
-from trifinger_mj.config import TaskConfig, TrainConfig
+from trifinger_mj.config import TaskConfig
 from trifinger_mj.training import EXIT_CODE_PREEMPTED, TrainingError, train
 from trifinger_mj.transfer import TransferConfig, actor_fingerprint, apply_transfer
 
-TINY_AGENT = SACConfig(hidden_sizes=(32, 32), batch_size=32, learning_starts=50, buffer_size=10_000, device="cpu")
+from helpers import TINY_AGENT, crash_at, interrupt_at, read_csv, tensorboard_steps, tiny_config, tiny_task
 
-
-def tiny_task(name="fixed", task="push", **env):
-    stages = {s: "paper_fixed" for s in STAGE_NAMES}
-    if name == "goal":
-        stages.update(intermediate="goal_intermediate", advanced="goal_advanced")
-    return TaskConfig(name, env={"task": task, "intervention_space": "paper", "episode_seconds": 1.0, **env},
-                      stages=stages, ood="paper_fixed")
-
-
-def tiny_config(task=None, **overrides) -> TrainConfig:
-    values = dict(task=task or tiny_task(), agent=TINY_AGENT, eval=EvalConfig(every=0, episodes=2), total_steps=300,
-                  checkpoint_every=100, log_every=50, quiet=True)
-    values.update(overrides)
-    return TrainConfig(**values)
-
-
-def read_csv(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+pytestmark = pytest.mark.integration
 
 
 def test_train_writes_logs_and_checkpoints(tmp_path):
@@ -78,23 +56,11 @@ def test_best_evaluated_agent_is_kept(tmp_path):
     assert best["parts"]["counters"]["env_steps"] == best_step
 
 
-def _interrupt_at(monkeypatch, step):
-    """Send this process SIGTERM when the progress line for `step` is printed."""
-    original = RunLog.progress
-
-    def progress(self, current, *args):
-        if current == step:
-            os.kill(os.getpid(), signal.SIGTERM)
-        return original(self, current, *args)
-
-    monkeypatch.setattr(RunLog, "progress", progress)
-
-
 def test_sigterm_checkpoints_and_rerun_resumes_the_same_curve(tmp_path, monkeypatch):
     config = tiny_config(save_replay=True, eval=EvalConfig(every=100, episodes=1))
     train(config, tmp_path / "straight")
 
-    _interrupt_at(monkeypatch, 150)
+    interrupt_at(monkeypatch, 150)
     with pytest.raises(SystemExit) as stopped:
         train(config, tmp_path / "interrupted")
     assert stopped.value.code == EXIT_CODE_PREEMPTED
@@ -112,21 +78,6 @@ def test_sigterm_checkpoints_and_rerun_resumes_the_same_curve(tmp_path, monkeypa
     assert evals == [r["env_step"] for r in read_csv(tmp_path / "straight" / "evaluations.csv")]
 
 
-def crash_at(monkeypatch, step, config, run_dir):
-    """Train until the progress line for `step`, then crash as a killed process would (no checkpoint)."""
-    original = RunLog.progress
-
-    def crash(self, current, *args):
-        if current == step:
-            raise RuntimeError("killed")
-        return original(self, current, *args)
-
-    monkeypatch.setattr(RunLog, "progress", crash)
-    with pytest.raises(RuntimeError, match="killed"):
-        train(config, run_dir)
-    monkeypatch.undo()
-
-
 def test_a_crash_resumes_from_the_last_checkpoint_and_keeps_its_tensorboard_points(tmp_path, monkeypatch):
     config = tiny_config(eval=EvalConfig(every=100, episodes=1))  # evaluated where checkpointed
     crash_at(monkeypatch, 150, config, tmp_path)
@@ -136,20 +87,12 @@ def test_a_crash_resumes_from_the_last_checkpoint_and_keeps_its_tensorboard_poin
     train(config, tmp_path)  # resumes at the checkpoint of step 100, whose evaluation was logged before it
     evals = [int(r["env_step"]) for r in read_csv(tmp_path / "evaluations.csv")]
     assert evals == [100, 200, 300]
-    assert _tensorboard_steps(tmp_path, "eval/fractional_success_mean") == evals
-
-
-def _tensorboard_steps(run_dir, tag):
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    events = EventAccumulator(str(run_dir / "tb"))
-    events.Reload()
-    return [e.step for e in events.Scalars(tag)]
+    assert tensorboard_steps(tmp_path, "eval/fractional_success_mean") == evals
 
 
 def test_resume_without_replay_refills_before_updating(tmp_path, monkeypatch):
     config = tiny_config(save_replay=False)
-    _interrupt_at(monkeypatch, 200)
+    interrupt_at(monkeypatch, 200)
     with pytest.raises(SystemExit):
         train(config, tmp_path)
     monkeypatch.undo()
@@ -160,7 +103,7 @@ def test_resume_without_replay_refills_before_updating(tmp_path, monkeypatch):
 
 
 def test_resuming_with_other_settings_fails_and_more_steps_extend(tmp_path, monkeypatch):
-    _interrupt_at(monkeypatch, 100)
+    interrupt_at(monkeypatch, 100)
     with pytest.raises(SystemExit):
         train(tiny_config(), tmp_path)
     monkeypatch.undo()
@@ -175,7 +118,7 @@ def test_resuming_with_other_settings_fails_and_more_steps_extend(tmp_path, monk
 
 
 def test_extending_a_run_keeps_its_saved_replay_buffer(tmp_path, monkeypatch, capsys):
-    _interrupt_at(monkeypatch, 100)
+    interrupt_at(monkeypatch, 100)
     with pytest.raises(SystemExit):
         train(tiny_config(save_replay=True), tmp_path)  # buffer capacity min(buffer_size, total_steps) = 300
     monkeypatch.undo()
@@ -270,7 +213,7 @@ def test_two_stage_curriculum_switches_distribution(tmp_path, monkeypatch):
 def test_resuming_mid_curriculum_restores_the_stage_and_its_distribution(tmp_path, monkeypatch):
     config = tiny_config(task=tiny_task("goal"), curriculum=CurriculumConfig("two", ("preliminary", "advanced"), (100,)))
     train(config, tmp_path / "straight")
-    _interrupt_at(monkeypatch, 150)
+    interrupt_at(monkeypatch, 150)
     with pytest.raises(SystemExit):
         train(config, tmp_path / "resumed")
     monkeypatch.undo()

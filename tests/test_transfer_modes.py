@@ -2,13 +2,11 @@
 warm-up's frozen actor, the reward relabelling of a source's buffer, the zero-shot evaluation and stop_at."""
 
 import dataclasses
-import json
 
 import numpy as np
 import pytest
 import torch
 
-from test_training import TINY_AGENT, read_csv, tiny_config, tiny_task
 from trifinger_mj.agent import SAC, ReplayBuffer, load
 from trifinger_mj.agent.population import Population
 from trifinger_mj.agent.replay import MixedReplay
@@ -19,6 +17,10 @@ from trifinger_mj.scripted import ScriptedPush
 from trifinger_mj.task import GraspTask, reward_from_observations
 from trifinger_mj.training import Run, train
 from trifinger_mj.transfer import TransferConfig, apply_transfer, transfer_parts
+
+from helpers import TINY_AGENT, composed, crash_at, read_csv, tiny_config, tiny_task, update_alike
+
+pytestmark = pytest.mark.integration
 
 
 @pytest.fixture(scope="module")
@@ -401,17 +403,6 @@ def test_anchor_kl_is_the_gaussians_kl():
     assert anchor_kl(mean, log_std, mean, log_std).abs().max() < 1e-6
 
 
-def update_alike(agents: list[SAC], batches: list) -> None:
-    """The same updates, with the same noise, for each of `agents` (free, at weight 0, weighted); the
-    first two must stay identical, bit for bit: a term at weight 0 changes nothing."""
-    for agent in agents:
-        torch.manual_seed(1)
-        for b in batches:
-            agent.update(b)
-    for a, b in zip(agents[0].actor.parameters(), agents[1].actor.parameters()):
-        torch.testing.assert_close(a, b, rtol=0, atol=0)
-
-
 def test_an_anchor_at_weight_0_changes_nothing_and_a_heavy_one_pulls_the_actor_to_it():
     from trifinger_mj.agent.sac import anchor_kl
     free, idle, held = _fresh_agent(), _fresh_agent(), _fresh_agent()
@@ -516,7 +507,6 @@ def test_the_anchor_holds_through_the_warm_up_then_lets_go_over_anchor_steps(sou
 
 
 def test_a_resumed_anchored_run_holds_to_the_source_actor(source, tmp_path, monkeypatch):
-    from test_training import crash_at
     transfer = TransferConfig("policy", str(source), actor_anchor=1.0, anchor_steps=1000, zero_shot_episodes=0,
                               anchor_holds_temperature=True)
     config = tiny_config(task=tiny_task("goal"), transfer=transfer)
@@ -633,7 +623,6 @@ def test_a_run_whose_anchor_holds_the_temperature_learns_it_once_the_anchor_lets
 ])
 def test_the_transfer_presets_are_the_measured_settings(preset, expected):
     # docs/transfer.md: bench finetune's replay_warmup_anchor and policy_layer_norm_fade, and the paper's pipeline.
-    from test_train_cli import composed
     transfer = composed([f"transfer={preset}", "transfer.source=somewhere"]).transfer
     assert {k: getattr(transfer, k) for k in expected} == expected
 
@@ -658,6 +647,5 @@ def test_a_layer_normalised_fresh_critic_is_the_run_agents_and_only_for_policy_o
 
 
 def test_the_policy_preset_records_the_layer_normalised_critic_it_builds(tmp_path):
-    from test_train_cli import composed
     config = composed(["transfer=policy", "transfer.source=somewhere"])
     assert config.transfer.fresh_critic_layer_norm and config.agent.critic_layer_norm

@@ -10,6 +10,8 @@ from scipy import stats as scipy_stats
 
 from trifinger_mj import verdicts
 
+pytestmark = pytest.mark.unit
+
 NAN = float("nan")
 
 

@@ -5,6 +5,8 @@ import pytest
 from trifinger_mj.paths import data_dir
 from trifinger_mj.yaml_files import YamlFileError, load_yaml, parse_yaml
 
+pytestmark = pytest.mark.unit
+
 
 def test_a_plain_document_reads_as_the_safe_loader_reads_it():
     assert parse_yaml("a: 1\nb: {c: [1, 2]}\nd: null\n") == {"a": 1, "b": {"c": [1, 2]}, "d": None}
