@@ -19,7 +19,8 @@ from trifinger_mj.curriculum import STAGE_NAMES
 from trifinger_mj.env import EnvBatch, PhysicsError, TriFingerEnv
 from trifinger_mj.evaluation import EvalConfig
 from trifinger_mj.run_log import RunLog
-from trifinger_mj.training import EXIT_CODE_PREEMPTED, train, train_population
+from trifinger_mj.population_training import train_population
+from trifinger_mj.training import EXIT_CODE_PREEMPTED, train
 
 from helpers import assert_members_update_as_alone, evaluate_return, read_csv, stacked, tiny_config, tiny_task
 

@@ -216,7 +216,7 @@ def test_the_critic_warms_up_with_the_actor_frozen_in_a_run(source, tmp_path, mo
 
 
 def test_a_population_pretrains_its_critics_once(source, tmp_path, monkeypatch):
-    from trifinger_mj.training import train_population
+    from trifinger_mj.population_training import train_population
     frozen_at = _record_frozen(monkeypatch, Population)
     configs = [tiny_config(seed=k, total_steps=100, task=tiny_task("goal"),
                            transfer=TransferConfig("policy", str(source), critic_pretrain=30, critic_warmup=20,
@@ -522,7 +522,7 @@ def test_a_resumed_anchored_run_holds_to_the_source_actor(source, tmp_path, monk
 
 
 def test_a_population_lets_its_anchors_go_together(source, tmp_path, monkeypatch):
-    from trifinger_mj.training import train_population
+    from trifinger_mj.population_training import train_population
     weights = _record_anchor(monkeypatch, Population)
     configs = [tiny_config(seed=k, total_steps=150, task=tiny_task("goal"),
                            transfer=TransferConfig("policy", str(source), actor_anchor=a, anchor_steps=50,
@@ -536,7 +536,7 @@ def test_a_population_lets_its_anchors_go_together(source, tmp_path, monkeypatch
 
 
 def test_a_population_holds_its_temperatures_until_the_anchors_let_go(source, tmp_path, monkeypatch):
-    from trifinger_mj.training import train_population
+    from trifinger_mj.population_training import train_population
     alphas, original = [], Population.update
 
     def update(self, batch):

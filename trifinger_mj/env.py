@@ -279,7 +279,7 @@ class TriFingerEnv(gym.Env):
 class EnvBatch:
     """Several TriFingerEnvs stepped together, each as its own `step` would (tests/test_batched_env.py).
 
-    A population (training.train_population) steps its members' envs with it: the actions are checked and
+    A population (population_training.train_population) steps its members' envs with it: the actions are checked and
     turned into joint targets for all envs in one go, then each env runs its own physics and the rest of its
     `step`. Each env keeps its own model (its block's size and mass change per episode), clock, reward and
     random streams, and resets and interventions go through each env as usual.

@@ -23,8 +23,8 @@ from trifinger_mj.lifetime import job, mark_launcher, stop_with_launcher
 from trifinger_mj.paths import data_dir
 from trifinger_mj.preflight import check_run_folders, member_configs, member_dirs, refuse, remove_new_job_dir
 from trifinger_mj.run_lock import RunFolderBusy
-from trifinger_mj.training import (RunSettingsError, TrainingError, UnreadableCheckpoint, last_good_checkpoint, train,
-                                   train_population)
+from trifinger_mj.population_training import train_population
+from trifinger_mj.training import RunSettingsError, TrainingError, UnreadableCheckpoint, last_good_checkpoint, train
 
 
 MAX_DIRNAME = 200

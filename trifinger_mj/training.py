@@ -1,10 +1,11 @@
 """The training loop: SAC on a TriFinger task, with a curriculum, transfer, logging, evaluation and resume.
 
-`train(config, run_dir)` trains one agent; `train_population(configs, run_dirs)` trains K of them in one
-process with one batched update (agent/population.py). Both read top to bottom the same way: start or
-resume, then per env step collect and update, and at the end of each episode log, move the curriculum,
-evaluate and checkpoint. A `Run` owns one seed's folder and everything in it; the loops only decide who
-acts and who learns.
+`train(config, run_dir)` trains one agent; population_training.train_population trains K of them in one
+process with one batched update (agent/population.py). Both loops read top to bottom the same way: start or
+resume, then per env step collect, `learn` (written once for both, on transfer's schedule, which
+transfer.FineTuning owns), and at the end of each episode log, move the curriculum, evaluate and
+checkpoint. A `Run` owns one seed's folder and everything in it; the loops only decide who acts and who
+learns.
 
 A run resumes by itself from `run_dir/checkpoints/latest.pt` (so a SLURM requeue that reruns the same
 command continues), and a finished run given a larger `total_steps` goes on from where it ended. It
@@ -18,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 import json
 import math
 import platform
@@ -43,11 +43,11 @@ from trifinger_mj.agent.replay import Batch, MixedReplay, read_replay_state
 from trifinger_mj.config import TrainConfig, changed_settings, config_to_dict
 from trifinger_mj.curriculum import Curriculum
 from trifinger_mj.demonstrations import make_demonstrations
-from trifinger_mj.env import EnvBatch, PhysicsError, Step
+from trifinger_mj.env import PhysicsError, Step
 from trifinger_mj.evaluation import GRASP_MEASURES, run_episodes, summarize
 from trifinger_mj.run_lock import RunLock
 from trifinger_mj.run_log import RunLog, kept_rows
-from trifinger_mj.transfer import apply_transfer, load_source_replay, source_actor
+from trifinger_mj.transfer import FineTuning, apply_transfer, load_source_replay
 
 CONFIRM_SEED_OFFSET = 5_000  # stop_at's confirmation episodes: eval.seed + this on (the study's final ones: 20000)
 RECENT_EPISODES = 20  # episodes in the console's and TensorBoard's rolling success rate
@@ -195,7 +195,32 @@ class Run:
                                    "train into another out_dir")
 
     def start(self) -> None:
-        """Build env, agent and buffer, then resume from `latest.pt` or start fresh (with transfer)."""
+        """Build env, agent and buffer, resume from `latest.pt` or start fresh (with transfer), then open the
+        sampler and the logs."""
+        self._build()
+        if self.latest.exists():
+            notes = self._resume()
+            check_logs(self.run_dir)
+            if self.extending:  # everything the resume needs was read: unfinished until the new total_steps
+                self.summary_path.unlink()
+                self.final.unlink()
+        else:
+            notes = self._start_fresh()
+        resumed_from = self.progress.env_steps
+        self._open_sampler()
+        # Uniform warm-up actions only for a fresh agent: a transferred or resumed policy collects its own.
+        self.policy_warmup = (self.transfer_info["mode"] != "none" and self.config.transfer.warmup_with_policy) \
+            or resumed_from > 0
+        self._open_log(resumed_from, notes)
+        self.recent: deque[tuple[float, bool]] = deque(maxlen=RECENT_EPISODES)
+        self.last_eval: dict[str, float] = {}
+        self.episode_return, self.fractional_sum, self.episode_length = 0.0, 0.0, 0
+        self.obs, _ = self.env.reset()
+        self.started = time.monotonic() - self.progress.wall_time
+        self._updates_at_log, self._time_at_log = self.agent.num_updates, time.monotonic()
+
+    def _build(self) -> None:
+        """The run's curriculum, envs, agent, replay buffer and progress at step 0, seeded."""
         config, cfg = self.config, self.config.agent
         self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(config.seed)
@@ -212,53 +237,53 @@ class Run:
         # The warm-up actions' stream, apart from the env's (the same seed would give the same numbers).
         self.env.action_space.seed(int(np.random.SeedSequence([config.seed, 1]).generate_state(1)[0]))
 
-        notes = []
-        if self.latest.exists():
-            notes = self._resume()
-            resumed_from = self.progress.env_steps
-            check_logs(self.run_dir)
-            if self.extending:  # everything the resume needs was read: unfinished until the new total_steps
-                self.summary_path.unlink()
-                self.final.unlink()
-        else:
-            self.transfer_info = apply_transfer(self.agent, config.transfer)
-            if self.transfer_info["mode"] != "none":
-                self.progress.critic_warmup_until = cfg.learning_starts + config.transfer.critic_warmup
-                self.progress.critic_pretrain_left = config.transfer.critic_pretrain
-            if config.transfer.actor_anchor:  # the actor just loaded
-                self.agent.set_anchor(self.agent.actor, config.transfer.anchor_holds_temperature)
-            if config.transfer.zero_shot_episodes:  # the agent before any update: loaded, or a fresh one's
-                self.transfer_info["zero_shot"] = self._evaluate_agent(config.transfer.zero_shot_episodes,
-                                                                       config.eval.seed)
-            resumed_from = 0
-            # A fresh start: whatever an attempt killed before its first checkpoint logged is void.
-            shutil.rmtree(self.run_dir / "tb", ignore_errors=True)
+    def _start_fresh(self) -> list[str]:
+        """Load what the transfer takes, start its schedule and evaluate the agent zero-shot where asked."""
+        config = self.config
+        self.transfer_info = apply_transfer(self.agent, config.transfer)
+        self.fine_tuning = FineTuning(config.transfer, self.progress)
+        if self.transfer_info["mode"] != "none":
+            self.fine_tuning.begin(config.agent.learning_starts)
+        self.fine_tuning.hold_actor(self.agent)
+        if config.transfer.zero_shot_episodes:  # the agent before any update: loaded, or a fresh one's
+            self.transfer_info["zero_shot"] = self._evaluate_agent(config.transfer.zero_shot_episodes,
+                                                                   config.eval.seed)
+        # A fresh start: whatever an attempt killed before its first checkpoint logged is void.
+        shutil.rmtree(self.run_dir / "tb", ignore_errors=True)
+        return []
+
+    def _open_sampler(self) -> None:
+        """What updates sample: the run's buffer, or it beside an offline one (the transfer source's replay
+        buffer, or scripted demonstrations, which are made again on resume: the same seed, the same episodes)."""
+        config = self.config
         self.sampler: ReplayBuffer | MixedReplay = self.buffer
         self.offline_name, self.demo_scores = "", None  # what the sampler's offline buffer holds
         if self.transfer_info["mode"] != "none" and config.transfer.replay:
             self.offline_name = "the source's"
             self.sampler = MixedReplay(self.buffer, self._source_replay(), config.transfer.replay_fraction)
-        elif config.demos.episodes:  # made again on resume: the same seed gives the same episodes
+        elif config.demos.episodes:
             demo_env = config.task.make_env(self.curriculum.stage_name)
             demos, self.demo_scores = make_demonstrations(config.demos, demo_env, self.buffer, config.seed)
             self.offline_name = "the demonstrations'"
             self.sampler = MixedReplay(self.buffer, demos, config.demos.fraction)
-            self.agent.set_cloning(self.sampler.offline_count(cfg.batch_size), config.demos.clone_weight)
+            self.agent.set_cloning(self.sampler.offline_count(config.agent.batch_size), config.demos.clone_weight)
         if isinstance(self.sampler, MixedReplay) and self.progress.source_replay_rng is not None:
             self.sampler.offline.generator.set_state(self.progress.source_replay_rng)
-        # Uniform warm-up actions only for a fresh agent: a transferred or resumed policy collects its own.
-        self.policy_warmup = (self.transfer_info["mode"] != "none" and config.transfer.warmup_with_policy) \
-            or resumed_from > 0
 
+    def _open_log(self, resumed_from: int, notes: list[str]) -> None:
+        """The run's logs, config.yaml, and the start-up lines: the resume point, or the transfer's zero-shot
+        level and the offline buffer."""
+        config = self.config
         grasp_columns = [f"{m}_{stat}" for m in GRASP_MEASURES for stat in ("mean", "std")] \
             if config.task.env.get("task") == "grasp" else []
         self.log = RunLog(self.run_dir, config.total_steps, resume_step=resumed_from, quiet=config.quiet,
                           extra_eval_fields=grasp_columns)
-        (self.run_dir / "config.yaml").write_text(yaml.safe_dump(self.record or config_to_dict(config), sort_keys=False))
+        record = yaml.safe_dump(self.record or config_to_dict(config), sort_keys=False)
+        (self.run_dir / "config.yaml").write_text(record)
         if resumed_from:
             self.log.message(f"resuming {self.run_dir} at env step {resumed_from:,} (stage {self.curriculum.stage_name})")
         else:
-            self.log.text("config", "```\n" + yaml.safe_dump(self.record or config_to_dict(config), sort_keys=False) + "```")
+            self.log.text("config", "```\n" + record + "```")
             self.log.stage(0, self.curriculum.stage_name)
             if self.transfer_info["mode"] != "none":
                 self.log.message(f"{self.transfer_info['mode']} transfer from {self.transfer_info['checkpoint']}")
@@ -278,12 +303,6 @@ class Run:
             fraction = self.sampler.fraction
             share = "uniform over both" if fraction is None else f"{fraction:.0%} of every batch"
             self.log.message(f"  sampling {self.offline_name} {len(self.sampler.offline):,} transitions beside the new ({share})")
-        self.recent: deque[tuple[float, bool]] = deque(maxlen=RECENT_EPISODES)
-        self.last_eval: dict[str, float] = {}
-        self.episode_return, self.fractional_sum, self.episode_length = 0.0, 0.0, 0
-        self.obs, _ = self.env.reset()
-        self.started = time.monotonic() - self.progress.wall_time
-        self._updates_at_log, self._time_at_log = self.agent.num_updates, time.monotonic()
 
     def _source_replay(self) -> ReplayBuffer:
         """The transfer source's replay buffer, relabelled with this task's reward where the source's differs."""
@@ -311,9 +330,9 @@ class Run:
         self.progress.stopped = None  # a stopped run resumed is one extended past its stop (finished_summary)
         self.curriculum.load_state_dict(extra["curriculum"])
         self.transfer_info = extra["transfer"]
-        if self.anchor_weight() > 0:  # not in the checkpoint: the anchor is the source's actor, read again
-            self.agent.set_anchor(source_actor(self.agent, self.transfer_info["checkpoint"]),
-                                  config.transfer.anchor_holds_temperature)
+        self.fine_tuning = FineTuning(config.transfer, self.progress)
+        # Not in the checkpoint: the anchor is the source's actor, read again (a run without one has no source).
+        self.fine_tuning.hold_actor(self.agent, resumed_from=self.transfer_info.get("checkpoint"))
         self.env.action_space.np_random.bit_generator.state = extra["rng"]["warmup"]
         self.env.set_distribution(config.task.stages[self.curriculum.stage_name])
         self.env.np_random.bit_generator.state = extra["rng"]["env"]
@@ -380,25 +399,9 @@ class Run:
         """Past the warm-up, with a batch's worth of transitions."""
         return self.progress.env_steps >= self.progress.warmup_until and len(self.buffer) >= self.config.agent.batch_size
 
-    def actor_frozen(self) -> bool:
-        """In a transfer's critic warm-up: updates train the critic alone."""
-        return self.progress.env_steps < self.progress.critic_warmup_until
-
-    def anchor_weight(self) -> float:
-        """transfer.actor_anchor while the actor is frozen, then falling linearly to anchor_final over
-        anchor_steps, and anchor_final from then on, or, with anchor_fade_steps, falling on to 0 over those."""
-        anchor = self.config.transfer
-        if not anchor.actor_anchor:
-            return 0.0
-        since_release = max(0, self.progress.env_steps - self.progress.critic_warmup_until)
-        if anchor.anchor_fade_steps and since_release > anchor.anchor_steps:
-            return anchor.anchor_final * (1.0 - min(1.0, (since_release - anchor.anchor_steps) / anchor.anchor_fade_steps))
-        released = min(1.0, since_release / anchor.anchor_steps)
-        return anchor.actor_anchor + (anchor.anchor_final - anchor.actor_anchor) * released
-
     def take_critic_pretrain(self) -> int:
         """The critic-only updates owed before the first regular one (transfer.critic_pretrain), once."""
-        owed, self.progress.critic_pretrain_left = self.progress.critic_pretrain_left, 0
+        owed = self.fine_tuning.take_pretrain()
         if owed:
             self.log.message(f"  {owed:,} critic-only updates on {len(self.sampler):,} transitions"
                              f"{' and ' + self.offline_name + ' buffer' if isinstance(self.sampler, MixedReplay) else ''} "
@@ -605,6 +608,59 @@ def stop_signals() -> Iterator[list[int]]:
             signal.signal(s, handler)
 
 
+class OneAgent:
+    """A lone SAC in the shape of a Population (agent/population.py), so that `learn` serves both loops."""
+
+    def __init__(self, agent: SAC) -> None:
+        self.agent = agent
+
+    @property
+    def anchor(self) -> Any:
+        return self.agent.anchor
+
+    def set_learning_rates(self, rates: Sequence[float]) -> None:
+        self.agent.set_learning_rate(rates[0])
+
+    def set_actor_frozen(self, frozen: bool) -> None:
+        self.agent.set_actor_frozen(frozen)
+
+    def set_anchor_weights(self, weights: Sequence[float]) -> None:
+        self.agent.set_anchor_weight(weights[0])
+
+    def set_anchors(self, actors: Sequence[Any]) -> None:
+        self.agent.set_anchor(actors[0])
+
+    def update(self, batch: Batch) -> None:
+        self.agent.update(batch)
+
+
+def learn(learner: OneAgent | Population, runs: Sequence[Run], active: Sequence[int], updates: int,
+          next_batch: Callable[[], Batch]) -> None:
+    """The `updates` gradient updates this env step earned, on the learning-rate schedule and each run's
+    fine-tuning schedule (transfer.FineTuning): first the critic-only updates still owed, then the actor
+    frozen while any active run's critic warms up, the anchors at their weights (let go of, and no longer
+    computed, once every active run's weight is 0), and the updates themselves. `next_batch` samples one
+    batch (a population's: every member's at once); `active` are the runs still training."""
+    if any(run.config.agent.lr_final is not None for run in runs):
+        learner.set_learning_rates([run.learning_rate() for run in runs])
+    # Members share the critic warm-up settings (population_training.check_lockstep), so they warm up together.
+    owed = max([runs[k].take_critic_pretrain() for k in active])
+    if owed:
+        learner.set_actor_frozen(True)
+        for _ in range(owed):
+            learner.update(next_batch())
+    learner.set_actor_frozen(any(runs[k].fine_tuning.actor_frozen() for k in active))
+    if learner.anchor is not None:
+        weights = [run.fine_tuning.anchor_weight() for run in runs]
+        learner.set_anchor_weights(weights)
+        if not any(weights[k] for k in active):  # let go (a stopped member's weight is frozen)
+            learner.set_anchors([None] * len(runs))
+    for _ in range(updates):
+        learner.update(next_batch())
+    for k in active:
+        runs[k].spend_updates(updates)
+
+
 def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Train (or resume, extend, or report a finished run) in `run_dir`; returns the run's summary.
 
@@ -620,29 +676,14 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
         try:
             run.start()
             agent, batch_size = run.agent, config.agent.batch_size
+            learner = OneAgent(agent)
             with stop_signals() as stop:
                 while not run.done:
                     action = run.warmup_action()
                     episode_ended = run.collect(agent.act(run.obs) if action is None else action)
                     updates = run.due_updates()
                     if updates:
-                        if config.agent.lr_final is not None:
-                            agent.set_learning_rate(run.learning_rate())
-                        owed = run.take_critic_pretrain()
-                        if owed:
-                            agent.set_actor_frozen(True)
-                            for _ in range(owed):
-                                agent.update(run.sampler.sample(batch_size))
-                        agent.set_actor_frozen(run.actor_frozen())
-                        if agent.anchor is not None:
-                            weight = run.anchor_weight()
-                            if weight > 0:
-                                agent.set_anchor_weight(weight)
-                            else:  # the anchor has let go: stop computing it
-                                agent.set_anchor(None)
-                        for _ in range(updates):
-                            agent.update(run.sampler.sample(batch_size))
-                        run.spend_updates(updates)
+                        learn(learner, [run], [0], updates, lambda: run.sampler.sample(batch_size))
                     if run.log_due():
                         run.log_progress(agent.metrics())
                     if episode_ended and run.end_episode(stop):
@@ -653,174 +694,3 @@ def train(config: TrainConfig, run_dir: str | Path, record: Mapping[str, Any] | 
             raise
         finally:
             run.close()
-
-
-def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[str | Path],
-                     records: Sequence[Mapping[str, Any] | None] | None = None) -> list[dict[str, Any] | None]:
-    """Train K runs in one process, their SAC updates batched (agent/population.py); one folder per run.
-
-    Each run is what `train` would make of it (the same folder, checkpoints, logs and resume), except that
-    the members learn in one batched update. They step in lockstep, so they must share the task's env
-    settings (one episode length), batch size and update rate; they may differ in seed, curriculum,
-    transfer and learning rate. A member that fails (non-finite loss, physics blow-up) stops with its last
-    good checkpoint while the others go on. Returns each member's summary (None for a member that failed).
-    """
-    runs = [Run(c, d, r) for c, d, r in zip(configs, run_dirs, records or [None] * len(configs))]
-    if len(runs) != len(configs) or len(set(r.run_dir.resolve() for r in runs)) != len(runs):
-        raise ValueError("train_population needs one distinct run folder per config")
-    _check_lockstep(configs)
-    summaries: list[dict[str, Any] | None] = [None] * len(runs)
-    with contextlib.ExitStack() as held:
-        for run in runs:
-            held.enter_context(RunLock(run.run_dir))
-        for run in runs:  # all before any: a misfit member must leave every folder as it was
-            run.check_finished_settings()
-        todo = []
-        for k, run in enumerate(runs):
-            summaries[k] = run.finished_summary()
-            if summaries[k] is None:
-                todo.append(run)
-        if not todo:
-            return summaries
-        torch.set_num_threads(configs[0].torch_threads)
-        try:
-            for run in todo:
-                run.start()
-                run.log.console_prefix = f"seed={run.config.seed} "
-            population = Population([run.agent for run in todo])
-            for k, run in enumerate(todo):
-                run.sync_agent = functools.partial(population.copy_member_to, k, run.agent)
-            _population_loop(todo, population)
-        finally:
-            for run in todo:
-                run.close()
-    for k, run in enumerate(runs):
-        if summaries[k] is None and run.stopped is None:
-            summaries[k] = json.loads(run.summary_path.read_text())
-    return summaries
-
-
-def _check_lockstep(configs: Sequence[TrainConfig]) -> None:
-    first = configs[0]
-    held = first.transfer.anchor_holds_temperature and bool(first.transfer.actor_anchor)
-
-    def anchor_schedule(c: TrainConfig) -> tuple[float, int, float, int]:
-        t = c.transfer
-        return t.actor_anchor, t.anchor_steps, t.anchor_final, t.anchor_fade_steps
-
-    for k, c in enumerate(configs):
-        differs = [name for name, a, b in (("task", c.task, first.task),
-                                           ("agent.batch_size", c.agent.batch_size, first.agent.batch_size),
-                                           ("agent.updates_per_step", c.agent.updates_per_step,
-                                            first.agent.updates_per_step),
-                                           ("torch_threads", c.torch_threads, first.torch_threads),
-                                           ("transfer.critic_warmup", c.transfer.critic_warmup,
-                                            first.transfer.critic_warmup),
-                                           ("transfer.critic_pretrain", c.transfer.critic_pretrain,
-                                            first.transfer.critic_pretrain),
-                                           ("transfer.actor_anchor", bool(c.transfer.actor_anchor),
-                                            bool(first.transfer.actor_anchor)),
-                                           ("transfer.anchor_holds_temperature", c.transfer.anchor_holds_temperature,
-                                            first.transfer.anchor_holds_temperature),
-                                           # a held temperature is one for all until every anchor lets go
-                                           ("transfer.actor_anchor/anchor_steps/anchor_final/anchor_fade_steps",
-                                            anchor_schedule(c) if held else None,
-                                            anchor_schedule(first) if held else None)) if a != b]
-        if differs:
-            raise ValueError(f"population member {k} (seed={c.seed}) differs from member 0 in {differs}; members "
-                             "step in lockstep and must share the task, batch size, update rate, threads, critic warm-up and "
-                             "whether the actor is anchored (transfer.actor_anchor, anchor_holds_temperature; with "
-                             "the temperature held, the anchor's whole schedule)")
-
-
-def _empty_batch(members: int, agent: SAC, batch_size: int) -> Batch:
-    """A batch with a leading member axis, filled in place by each member's replay buffer."""
-    shapes = {"obs": (agent.obs_dim,), "actions": (agent.act_dim,), "rewards": (), "next_obs": (agent.obs_dim,),
-              "dones": ()}
-    return Batch(*(torch.empty(members, batch_size, *shapes[name], device=agent.device) for name in Batch._fields))
-
-
-def _sample_all(runs: list[Run], batch: Batch) -> None:
-    """Each member's batch into its row of `batch`."""
-    for k, run in enumerate(runs):
-        if len(run.buffer):  # a member stopped on its first step has nothing to sample
-            run.sampler.sample_into(batch, k)
-
-
-def _population_loop(runs: list[Run], population: Population) -> None:
-    batch_size = runs[0].config.agent.batch_size
-    schedule = any(r.config.agent.lr_final is not None for r in runs)
-    batch = _empty_batch(len(runs), runs[0].agent, batch_size)
-    envs = EnvBatch([run.env for run in runs])
-    active = list(range(len(runs)))  # members still collecting; the others' updates are computed, unused
-    preempted: list[int] = []
-
-    def guarded(k: int, step: Callable[[], Any]) -> Any:
-        """Run one member's step; a failure stops that member only, with its last good checkpoint."""
-        try:
-            return step()
-        except (TrainingError, PhysicsError, ValueError) as err:  # ValueError: e.g. a diverged policy's NaN action
-            runs[k].stopped = str(err)
-            runs[k].log.message(f"member seed={runs[k].config.seed} stopped: {err}; "
-                                f"{last_good_checkpoint(runs[k].run_dir)}; the other members go on")
-            active.remove(k)
-            return None
-
-    def leave_if_done(k: int) -> None:
-        if k in active and runs[k].done:
-            guarded(k, runs[k].finish)
-            if k in active:
-                active.remove(k)
-
-    for k in list(active):  # resumed at the end already (e.g. killed while finishing)
-        leave_if_done(k)
-    with stop_signals() as stop:
-        while active:
-            actions = population.act(np.stack([run.obs for run in runs]))
-            for k in list(active):
-                warmup = runs[k].warmup_action()
-                if warmup is not None:
-                    actions[k] = warmup
-                guarded(k, lambda: runs[k].check_action(actions[k]))  # a diverged policy stops before it steps
-            stepping = list(active)  # all envs in one EnvBatch step, each member's result stored as collect would
-            ended = []
-            for k, stepped in zip(stepping, envs.step(actions[stepping], stepping)):
-                if guarded(k, lambda: runs[k].store(actions[k], stepped)):
-                    ended.append(k)
-            # In lockstep the members earn the same updates; one still refilling its buffer holds all back.
-            if active and all(runs[k].ready_to_learn() for k in active):
-                updates = min(runs[k].due_updates() for k in active)
-                if updates:
-                    if schedule:
-                        population.set_learning_rates([run.learning_rate() for run in runs])
-                    # Members share the critic warm-up settings (_check_lockstep), so they warm up together.
-                    owed = max([runs[k].take_critic_pretrain() for k in active])
-                    if owed:
-                        population.set_actor_frozen(True)
-                        for _ in range(owed):
-                            _sample_all(runs, batch)
-                            population.update(batch)
-                    population.set_actor_frozen(any(runs[k].actor_frozen() for k in active))
-                    if population.anchor is not None:
-                        weights = [run.anchor_weight() for run in runs]
-                        population.set_anchor_weights(weights)
-                        if not any(weights[k] for k in active):  # let go (a stopped member's weight is frozen)
-                            population.set_anchors([None] * len(runs))
-                    for _ in range(updates):
-                        _sample_all(runs, batch)
-                        population.update(batch)
-                    for k in active:
-                        runs[k].spend_updates(updates)
-            logging = [k for k in active if runs[k].log_due()]
-            if logging:
-                metrics = population.metrics()
-                for k in logging:
-                    guarded(k, lambda: runs[k].log_progress(metrics[k]))
-            for k in ended:
-                if k in active and guarded(k, lambda: runs[k].end_episode(stop)):
-                    preempted.append(k)  # checkpointed at its episode's end
-                    active.remove(k)
-            for k in list(active):
-                leave_if_done(k)
-    if preempted:
-        raise SystemExit(EXIT_CODE_PREEMPTED)

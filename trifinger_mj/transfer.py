@@ -21,15 +21,17 @@ settings are the paper's SB3 pipeline: load the parts and learn on fresh data.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
 
 from trifinger_mj.agent import POLICY_ONLY, SAC, WHOLE_MODEL, ReplayBuffer, load
 from trifinger_mj.agent.checkpoint import read_extra
+from trifinger_mj.agent.replay import read_replay_state
 from trifinger_mj.checks import check, is_bool, non_negative_int
 
 MODES = {"none": (), "whole": WHOLE_MODEL, "policy": POLICY_ONLY}
@@ -102,6 +104,62 @@ class TransferConfig:
             raise ValueError(f"transfer.mode={self.mode!r} needs transfer.source: a run directory or checkpoint file")
         if self.mode == "none" and self.source:
             raise ValueError(f"transfer.source={self.source!r} is set but transfer.mode is 'none'; pick whole or policy")
+
+
+class ScheduleState(Protocol):
+    """Where a run's fine-tuning schedule stands, kept with the run's progress in every checkpoint."""
+
+    env_steps: int
+    critic_warmup_until: int  # critic-only updates (the actor frozen) before this env step
+    critic_pretrain_left: int  # critic-only updates still owed before the first regular one
+
+
+class FineTuning:
+    """What transfer does to a run's updates once its parts are loaded, which the training loop asks at each
+    update: the critic-only updates owed before the first regular one (``critic_pretrain``), the actor
+    frozen until an env step (``critic_warmup``), and the anchor that holds the released actor near the
+    loaded one (``actor_anchor``: its weight falls linearly to ``anchor_final`` over ``anchor_steps`` from
+    the actor's release, then, with ``anchor_fade_steps``, on to 0 over those)."""
+
+    def __init__(self, config: TransferConfig, state: ScheduleState) -> None:
+        self.config, self.state = config, state
+
+    def begin(self, learning_starts: int) -> None:
+        """A fresh fine-tuning run: its critic warm-up runs from the first update on, its pre-training is owed."""
+        self.state.critic_warmup_until = learning_starts + self.config.critic_warmup
+        self.state.critic_pretrain_left = self.config.critic_pretrain
+
+    def hold_actor(self, agent: SAC, resumed_from: str | None = None) -> None:
+        """Anchor `agent`'s actor while the schedule holds it: to the actor just loaded (a fresh run), or, for
+        a run resumed from a transfer `resumed_from` (its source checkpoint), to that source's actor read
+        again, the anchor being no part of a checkpoint."""
+        if not self.config.actor_anchor:
+            return
+        if resumed_from is None:
+            agent.set_anchor(agent.actor, self.config.anchor_holds_temperature)
+        elif self.anchor_weight() > 0:
+            agent.set_anchor(source_actor(agent, resumed_from), self.config.anchor_holds_temperature)
+
+    def actor_frozen(self) -> bool:
+        """In the critic warm-up: updates train the critic alone."""
+        return self.state.env_steps < self.state.critic_warmup_until
+
+    def take_pretrain(self) -> int:
+        """The critic-only updates owed before the first regular one, once."""
+        owed, self.state.critic_pretrain_left = self.state.critic_pretrain_left, 0
+        return owed
+
+    def anchor_weight(self) -> float:
+        """actor_anchor while the actor is frozen, then falling linearly to anchor_final over anchor_steps, and
+        anchor_final from then on, or, with anchor_fade_steps, falling on to 0 over those."""
+        anchor = self.config
+        if not anchor.actor_anchor:
+            return 0.0
+        since_release = max(0, self.state.env_steps - self.state.critic_warmup_until)
+        if anchor.anchor_fade_steps and since_release > anchor.anchor_steps:
+            return anchor.anchor_final * (1.0 - min(1.0, (since_release - anchor.anchor_steps) / anchor.anchor_fade_steps))
+        released = min(1.0, since_release / anchor.anchor_steps)
+        return anchor.actor_anchor + (anchor.anchor_final - anchor.actor_anchor) * released
 
 
 def resolve_source(source: str | Path, name: str = "transfer.source") -> Path:
@@ -195,10 +253,9 @@ def load_source_replay(checkpoint: str | Path, device: torch.device | str,
     if not path.is_file():
         raise ValueError(missing_replay(Path(checkpoint)))
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises several types for a truncated or foreign file
-        raise ValueError(f"{path} is not a readable replay buffer ({type(err).__name__}); retrain the source "
-                         "with save_replay=true, or set transfer.replay=false") from None
+        state = read_replay_state(path)
+    except ValueError as err:
+        raise ValueError(f"{err}; retrain the source with save_replay=true, or set transfer.replay=false") from None
     size = int(state["size"])
     if size == 0:
         raise ValueError(f"{path} holds no transitions; set transfer.replay=false")

@@ -5,7 +5,8 @@
 
 For each agent preset and torch thread count, trains `--steps` env steps of the composed config (default
 `+experiment=quickstart`, learning from env step 256 on, no evaluation but the final one) as one single run
-and as populations of K members (`training.train_population`), alternating in rounds, all in this process.
+and as populations of K members (`population_training.train_population`), alternating in rounds, all in
+this process.
 A population's rate is its members' env steps over its wall time (K x steps / seconds); the ratio is that
 over the single run's rate, the best round of each. One core's worth of single runs is one run at a time,
 so a ratio above 1 is what the population saves on a laptop's seed sweep.
@@ -32,7 +33,7 @@ from pathlib import Path
 
 import torch
 
-from trifinger_mj import training
+from trifinger_mj import population_training, training
 from trifinger_mj.agent import SAC, SACConfig
 from trifinger_mj.agent.population import Population
 from trifinger_mj.agent.replay import Batch
@@ -58,7 +59,7 @@ def time_members(config: TrainConfig, members: int) -> float:
             training.train(config, Path(tmp) / "single")
         else:
             configs = [dataclasses.replace(config, seed=k) for k in range(members)]
-            training.train_population(configs, [Path(tmp) / f"seed={k}" for k in range(members)])
+            population_training.train_population(configs, [Path(tmp) / f"seed={k}" for k in range(members)])
         return time.perf_counter() - start
 
 
