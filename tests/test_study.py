@@ -363,6 +363,12 @@ def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
     sizes = sum(p.stat().st_size for p in (root / "results").rglob("*") if p.is_file() and p.suffix != ".pt")
     assert sizes < 200_000
     report = (root / "docs" / "study_tiny.md").read_text()
+    # every run records the registration it was trained under, and the report counts them
+    for run in plan.runs:
+        summary = json.loads((root / "results" / run.export_key / "summary.json").read_text())
+        assert summary["launched_under"] == {"study": "tiny", "registration": plan.study.registration}, run.key
+        assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", summary["started_at"])
+    assert f"registration is `{plan.study.registration}`" in report and "Of the 6 runs, 6 were trained under it." in report
     assert "| 3 | 2 | 5.1.1 | Whole-model transfer gives a jump start on task 2." in report
     assert "not run yet" in report  # e.g. policy-only transfer, which the tiny study does not run
     assert list((root / "docs" / "images").glob("study_tiny_goal_*.png"))

@@ -14,6 +14,7 @@ from trifinger_mj.curriculum import CurriculumConfig
 from trifinger_mj.env import PhysicsError, TriFingerEnv
 from trifinger_mj.evaluation import EvalConfig
 from trifinger_mj.config import TaskConfig
+from trifinger_mj.provenance import STUDY_ENV
 from trifinger_mj.training import EXIT_CODE_PREEMPTED, TrainingError, train
 from trifinger_mj.transfer import TransferConfig, actor_fingerprint, apply_transfer
 
@@ -36,6 +37,19 @@ def test_train_writes_logs_and_checkpoints(tmp_path):
     assert json.loads((tmp_path / "summary.json").read_text())["final_eval"]["episodes"] == 2
     # Rerunning a finished run does nothing and reports the same summary.
     assert train(tiny_config(), tmp_path)["env_steps"] == 300
+
+
+def test_a_run_records_when_it_started_and_under_which_registration_through_resumes(tmp_path, monkeypatch):
+    monkeypatch.setenv(STUDY_ENV, "final@0123abcd")
+    train(tiny_config(total_steps=200), tmp_path)
+    first = json.loads((tmp_path / "summary.json").read_text())
+    assert first["launched_under"] == {"study": "final", "registration": "0123abcd"} and first["started_at"]
+    monkeypatch.setenv(STUDY_ENV, "final@ffff")  # extended later under another registration
+    time.sleep(1.1)
+    extended = train(tiny_config(total_steps=300), tmp_path)
+    assert extended["launched_under"] == first["launched_under"] and extended["started_at"] == first["started_at"]
+    monkeypatch.delenv(STUDY_ENV)
+    assert train(tiny_config(), tmp_path / "by_hand")["launched_under"] is None
 
 
 def test_learning_rate_follows_its_schedule_over_the_run(tmp_path):

@@ -21,7 +21,6 @@ import contextlib
 import dataclasses
 import json
 import math
-import platform
 import shutil
 import signal
 import time
@@ -31,7 +30,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-import mujoco
 import numpy as np
 import torch
 import yaml
@@ -45,6 +43,7 @@ from trifinger_mj.curriculum import Curriculum
 from trifinger_mj.demonstrations import make_demonstrations
 from trifinger_mj.env import PhysicsError, Step
 from trifinger_mj.evaluation import GRASP_MEASURES, run_episodes, summarize
+from trifinger_mj.provenance import launched_under, library_versions, utc_now
 from trifinger_mj.run_lock import RunLock
 from trifinger_mj.run_log import RunLog, kept_rows
 from trifinger_mj.transfer import FineTuning, apply_transfer, load_source_replay
@@ -141,6 +140,8 @@ class Progress:
     last_eval: int = 0
     last_checkpoint: int = 0
     wall_time: float = 0.0
+    started_at: str | None = None  # when the run first started (UTC), kept through resumes
+    launched_under: dict | None = None  # the study and registration it was first launched under, if any
     best_eval: float = -1.0
     best_eval_step: int = 0
     source_replay_rng: Any = None  # the offline buffer's (transfer source's or demos') sampler state, for resume
@@ -240,6 +241,7 @@ class Run:
     def _start_fresh(self) -> list[str]:
         """Load what the transfer takes, start its schedule and evaluate the agent zero-shot where asked."""
         config = self.config
+        self.progress.started_at, self.progress.launched_under = utc_now(), launched_under()
         self.transfer_info = apply_transfer(self.agent, config.transfer)
         self.fine_tuning = FineTuning(config.transfer, self.progress)
         if self.transfer_info["mode"] != "none":
@@ -558,7 +560,8 @@ class Run:
                    "transfer": self.transfer_info, "demonstrations": self.demo_scores,
                    "final_eval": final_eval, "stopped": progress.stopped,
                    "best_eval": {"env_step": progress.best_eval_step, "fractional_success_mean": progress.best_eval},
-                   "versions": library_versions()}
+                   "versions": library_versions(), "started_at": progress.started_at,
+                   "launched_under": progress.launched_under}
         tmp = self.summary_path.with_suffix(".json.tmp")  # a kill mid-write must not leave half a summary
         tmp.write_text(json.dumps(summary, indent=2))
         tmp.replace(self.summary_path)
@@ -587,13 +590,6 @@ def last_good_checkpoint(run_dir: Path) -> str:
         return f"the last good checkpoint is {latest}; rerun to resume from it after changing what diverged"
     return (f"no checkpoint was written yet ({Path(run_dir)} starts over when rerun); change what diverged, "
             "e.g. a lower agent.lr, and rerun")
-
-
-def library_versions() -> dict[str, str]:
-    """What a run's numbers depend on beyond its settings: the same seed on another MuJoCo or PyTorch
-    build trains a run that agrees only to a few digits at first and then drifts apart."""
-    return {"python": platform.python_version(), "mujoco": mujoco.__version__, "torch": torch.__version__,
-            "numpy": np.__version__}
 
 
 @contextlib.contextmanager

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -104,6 +106,7 @@ class Study:
     more_seeds: MoreSeeds | None = None
     continues: str | None = None  # a study whose finished runs of the same folder this one extends
     new_runs: list[str] = field(default_factory=list)  # with continues: pretrain/NAME, TASK/CONDITION trained here
+    registration: str = ""  # the hash of what the study file registers (registration_of); each run records it
 
     def target_runs(self) -> list[str]:
         """The target-task runs as TASK/CONDITION, each condition on the tasks it runs."""
@@ -183,6 +186,20 @@ def _splits(value: Any, default: list[str], where: str) -> list[str]:
     if bad or not splits:
         raise fail(where, f"must be a list of splits from [in, ood], got {value!r}")
     return list(splits)
+
+
+# What a study file says about how its runs are launched, not what they are or how they are judged: changing
+# these leaves its registration as it was.
+OPERATIONAL_KEYS = ("description", "launcher", "launcher_overrides", "launch", "jobs", "rate")
+
+
+def registration_of(raw: Mapping[str, Any]) -> str:
+    """A short hash of a study file's registered content: everything that decides its runs and its verdicts
+    (seeds, conditions, budgets, the report's endpoints, margins and rules), not how its runs are launched
+    (OPERATIONAL_KEYS) and not its comments or layout. Each run records the hash it was trained under."""
+    registered = {key: value for key, value in raw.items() if key not in OPERATIONAL_KEYS}
+    text = json.dumps(registered, sort_keys=True, default=str, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def load_study(path: Path) -> Study:
@@ -310,7 +327,7 @@ def load_study(path: Path) -> Study:
         launcher_overrides=_string_list(raw.get("launcher_overrides"), f"{where}: launcher_overrides"),
         launch=launch, jobs=jobs, overrides=_string_list(raw.get("overrides"), f"{where}: overrides"),
         pretrain=pretrain, tasks=tasks, conditions=conditions, evaluation=evaluation, results=results,
-        report=report, rate={k: float(v) for k, v in rate.items()})
+        report=report, rate={k: float(v) for k, v in rate.items()}, registration=registration_of(raw))
     if isinstance(source_seed, int) and pretrain and source_seed not in seeds:
         raise fail(f"{where}: source_seed", f"seed {source_seed} is not one of the study's seeds {seeds}")
     if raw.get("more_seeds") is not None:

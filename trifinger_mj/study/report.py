@@ -526,6 +526,40 @@ def _rel(path: Path) -> str:
         return str(path)
 
 
+def registration_groups(study: Study, runs: list[analyze.Run]) -> dict[str, list[str]]:
+    """The runs by the registration they were trained under (summary.json's launched_under, written when a
+    study launched them): "this" (this study file's registration as it stands), "other" (another study's,
+    or this one's before its file changed: "<study>@<hash>"), "unrecorded" (trained by hand, or before runs
+    recorded it). Each run as condition/seed=K."""
+    groups: dict[str, list[str]] = {"this": [], "other": [], "unrecorded": []}
+    for run in runs:
+        under, name = run.summary.get("launched_under"), f"{run.condition}/seed={run.seed}"
+        if not under:
+            groups["unrecorded"].append(name)
+        elif under.get("study") == study.name and under.get("registration") == study.registration:
+            groups["this"].append(name)
+        else:
+            groups["other"].append(f"{name} ({under.get('study')}@{under.get('registration')})")
+    return groups
+
+
+def registration_lines(study: Study, runs: list[analyze.Run]) -> list[str]:
+    """What the report says of the registration its runs were trained under; nothing where no run recorded
+    one (runs from before runs recorded it)."""
+    groups = registration_groups(study, runs)
+    if not groups["this"] and not groups["other"]:
+        return []
+    lines = ["", "## Registration", "",
+             f"This study file's registration is `{study.registration}` (the hash of what it registers: seeds, "
+             f"conditions, budgets and the report's endpoints, margins and rules). Of the {len(runs)} runs, "
+             f"{len(groups['this'])} were trained under it."]
+    if groups["other"]:
+        lines.append(f"Trained under another registration: {', '.join(groups['other'])}.")
+    if groups["unrecorded"]:
+        lines.append(f"Not recorded (trained by hand, or before runs recorded it): {', '.join(groups['unrecorded'])}.")
+    return lines
+
+
 def render(study: Study, results_dir: Path, tasks: dict[str, TaskData], pretrain: dict[str, list[analyze.Run]],
            results: list[claims.Judged], figs: dict[str, list[tuple[str, str]]],
            stale: dict[str, str] | None = None) -> str:
@@ -546,6 +580,8 @@ def render(study: Study, results_dir: Path, tasks: dict[str, TaskData], pretrain
     lines += [f"- **{kind.replace('_', ' ')}**: {text}." for kind, text in claims.RULES.items()]
     lines += ["", "## Set-up", ""] + setup_lines(study, results_dir, tasks, pretrain)
     lines += ["", "## Sources", ""] + sources_lines(study, tasks, pretrain) + kept_lines(study, tasks)
+    lines += registration_lines(study, [r for data in tasks.values() for g in data.runs.values() for r in g]
+                                + [r for g in pretrain.values() for r in g])
     left_out = sorted(key.removeprefix("pretrain/") for key in stale or {} if key.startswith("pretrain/"))
     if left_out:
         lines += ["", f"Left out, exported with other settings than this study file's: {', '.join(left_out)}."]

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from trifinger_mj.lifetime import alive, child_env
+from trifinger_mj.provenance import study_env
 from trifinger_mj.run_lock import holder
 from trifinger_mj.study import report
 from trifinger_mj.study.definition import StudyError
@@ -34,6 +35,8 @@ class Runner:
 
     def __init__(self, plan: Plan, lock_path: Path) -> None:
         self.plan = plan
+        # Each run records the registration it was trained under (trifinger_mj/provenance.py).
+        self.env = {**child_env(), **study_env(plan.study.name, plan.study.registration)}
         self.state_path = plan.runs_dir / ".study_state.json"
         self.lock_path = lock_path
         self.running: dict[str, subprocess.Popen] = {}
@@ -77,7 +80,7 @@ class Runner:
                     logs[name].write(f"$ {shlex.join(command)}\n")
                     logs[name].flush()
                     self.running[name] = subprocess.Popen(command, stdout=logs[name], stderr=subprocess.STDOUT,
-                                                          start_new_session=True, env=child_env())
+                                                          start_new_session=True, env=self.env)
                     started[name] = time.monotonic()
                     self.write_state()
                     print(f"{time.strftime('%H:%M:%S')} start  {describe(name)} "
