@@ -8,11 +8,17 @@ order, so that a broken unit shows in the first minute:
 Shared helpers (tiny configs, the CLI's tiny overrides, run-folder watchers) are in tests/helpers.py.
 """
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import torch
 
 import trifinger_mj  # noqa: F401  (registers the envs)
+from trifinger_mj.paths import data_dir
+from trifinger_mj.study.definition import load_study
+from trifinger_mj.study.plan import build_plan
 
 torch.set_num_threads(1)
 
@@ -35,3 +41,18 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(0)
+
+
+@pytest.fixture(scope="session")
+def tiny_study(tmp_path_factory):
+    """Study tiny (conf/study/tiny.yaml) run once end to end into runs/, results/ and docs/ of one folder, for
+    the tests that read what a study leaves (and copy it before they change it). Returns the folder, the
+    plan and the study's console output."""
+    root = tmp_path_factory.mktemp("tiny")
+    folders = [f"--{name}={root / name}" for name in ("runs", "results", "docs")]
+    result = subprocess.run([sys.executable, "-m", "trifinger_mj.study", "tiny", *folders], capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    plan = build_plan(load_study(data_dir("conf") / "study" / "tiny.yaml"), root / "runs", root / "results",
+                      root / "docs")
+    return root, plan, result.stdout

@@ -137,6 +137,27 @@ def test_a_damaged_file_is_one_line_and_changes_nothing(workspace, entry, file, 
     assert_refused(run_module(module, args, root), file.split("/")[-1], root, before)
 
 
+# What study --report-only reads of each exported run, relative to results/<task>/<condition>/seed=K.
+EXPORTS = ["curve.csv", "evaluations.csv", "summary.json", "eval/results.json"]
+
+
+@pytest.mark.parametrize("damage", ["cut short", "foreign bytes"])
+@pytest.mark.parametrize("file", EXPORTS)
+def test_a_damaged_export_is_one_line_and_the_report_is_not_written(tiny_study, tmp_path, file, damage):
+    results = tmp_path / "results"
+    shutil.copytree(tiny_study[0] / "results", results)
+    path = results / "goal" / "scratch" / "seed=0" / file
+    if damage == "cut short" and path.suffix == ".csv":
+        path.write_bytes(path.read_bytes().splitlines(keepends=True)[0][:5])  # within the header
+    else:
+        path.write_bytes(DAMAGES[damage](path.read_bytes()))
+    before = tree(tmp_path)
+    result = run_module("trifinger_mj.study", ["tiny", "--report-only", f"--results={results}",
+                                               f"--docs={tmp_path / 'docs'}"], tmp_path)
+    assert_refused(result, f"cannot build the report from {results}: {path}", tmp_path, before)
+    assert result.returncode == 2
+
+
 def test_extending_past_a_damaged_replay_buffer_keeps_the_finished_run(workspace):
     """The training layer's own guard, where the launch check is bypassed: the finished run's summary and
     final checkpoint stay until everything its resume reads has been read."""

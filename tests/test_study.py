@@ -332,15 +332,6 @@ def test_bad_study_file_fails_before_anything_runs(tmp_path, capsys, change, mes
 # A whole tiny study
 
 
-@pytest.fixture(scope="module")
-def tiny_study(tmp_path_factory):
-    root = tmp_path_factory.mktemp("tiny")
-    result = subprocess.run([sys.executable, "-m", "trifinger_mj.study", "tiny", *dirs(root)], capture_output=True,
-                            text=True, timeout=900)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    plan = build_plan(load_study(TINY), root / "runs", root / "results", root / "docs")
-    return root, plan, result.stdout
-
 
 def test_full_run_trains_evaluates_exports_and_reports(tiny_study):
     root, plan, out = tiny_study

@@ -53,12 +53,13 @@ def main(argv: list[str] | None = None) -> int:
         plan = build_plan(study, runs_dir, results_dir, args.docs,
                           use_cache=args.dry_run or args.status or args.report_only)
         if args.report_only:  # not while a study exports into these results or writes this report
-            locks = study_locks(plan)[1:]
-            acquire_locks(locks)
+            taken = acquire_locks(study_locks(plan)[1:])
             try:
                 path = report.build_report(study, results_dir, args.docs, stale_exports(plan))
+            except ValueError as err:  # a damaged export: the file and what is wrong with it
+                raise StudyError(f"cannot build the report from {results_dir}: {err}") from None
             finally:
-                release_locks(lock for lock, _ in locks)
+                release_locks(taken)
             print(f"report: {path} (from {results_dir})")
             return 0
         runs = select(plan, args.select)

@@ -3,6 +3,7 @@ the lock that keeps a second study process off the same runs."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -33,10 +34,9 @@ class Runner:
     SIGINT/SIGTERM sends SIGTERM to each of them (a training run checkpoints and exits) and stops. The
     commands stop when the study dies, kill -9 included (trifinger_mj/lifetime.py), and so do their workers."""
 
-    def __init__(self, plan: Plan, lock_path: Path) -> None:
+    def __init__(self, plan: Plan, lock_path: Path, env: dict[str, str] | None = None) -> None:
         self.plan = plan
-        # Each run records the registration it was trained under (trifinger_mj/provenance.py).
-        self.env = {**child_env(), **study_env(plan.study.name, plan.study.registration)}
+        self.env = {**child_env(), **(env or {})}  # what the commands get beside this process's environment
         self.state_path = plan.runs_dir / ".study_state.json"
         self.lock_path = lock_path
         self.running: dict[str, subprocess.Popen] = {}
@@ -379,9 +379,10 @@ def study_locks(plan: Plan) -> list[tuple[Path, str]]:
              f"writing {plan.docs_dir / plan.study.report_name}.md")]
 
 
-def acquire_locks(locks: list[tuple[Path, str]]) -> None:
+def acquire_locks(locks: list[tuple[Path, str]]) -> list[Path]:
     """Take every lock or none: StudyError naming the process that holds one (checked for all before any folder
-    is made), or a folder that cannot be made."""
+    is made), or a folder that cannot be made. Returns the lock files, then the folders made for them (which
+    release_locks removes again where nothing else was written into them)."""
     for path, doing in locks:
         pid = _holder(path)
         if pid is not None:
@@ -389,16 +390,25 @@ def acquire_locks(locks: list[tuple[Path, str]]) -> None:
     taken: list[Path] = []
     try:
         for path, doing in locks:
+            missing = [p for p in (path.parent, *path.parent.parents) if not p.exists()]
             _acquire(path, doing)
-            taken.append(path)
+            taken += [path, *missing]
     except BaseException:
         release_locks(taken)
         raise
+    return taken
 
 
-def release_locks(paths: Iterable[Path]) -> None:
-    for path in paths:
-        path.unlink(missing_ok=True)
+def release_locks(taken: Iterable[Path]) -> None:
+    """Remove the lock files and, innermost first, the folders made for them that are still empty."""
+    taken = list(taken)
+    for path in taken:
+        if path.name.endswith(STUDY_LOCK):
+            path.unlink(missing_ok=True)
+    for path in taken:
+        if not path.name.endswith(STUDY_LOCK):
+            with contextlib.suppress(OSError):  # not empty: a run, an export or a report went into it
+                path.rmdir()
 
 
 def _holder(lock: Path) -> int | None:
@@ -430,11 +440,12 @@ def _acquire(lock: Path, doing: str) -> None:
 
 def run_study(plan: Plan, runs: list[RunSpec]) -> int:
     locks = study_locks(plan)
-    acquire_locks(locks)
+    taken = acquire_locks(locks)
     lock = locks[0][0]
     if plan.cache is not None:
         (plan.runs_dir / PLAN_CACHE).write_text(json.dumps(plan.cache))
-    runner = Runner(plan, lock)
+    # Each run records the registration it was trained under (trifinger_mj/provenance.py).
+    runner = Runner(plan, lock, study_env(plan.study.name, plan.study.registration))
     previous = {s: signal.signal(s, runner.stop) for s in (signal.SIGINT, signal.SIGTERM)}
     problems: list[str] = []
     try:
@@ -454,14 +465,17 @@ def run_study(plan: Plan, runs: list[RunSpec]) -> int:
             runner.phase = "report"
             problems += run_export(plan, plan.runs)
             problems += run_analysis(plan, runner)
-            path = report.build_report(plan.study, plan.results_dir, plan.docs_dir, stale_exports(plan))
-            print(f"report: {path}")
+            try:
+                path = report.build_report(plan.study, plan.results_dir, plan.docs_dir, stale_exports(plan))
+                print(f"report: {path}")
+            except ValueError as err:  # a damaged export: the file and what is wrong with it
+                problems.append(f"cannot build the report from {plan.results_dir}: {err}")
         print(summary_text(plan, runs), flush=True)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
         (plan.runs_dir / ".study_state.json").unlink(missing_ok=True)
-        release_locks(lock for lock, _ in locks)
+        release_locks(taken)
     if runner.stopping:
         print("stopped: the runs in progress wrote checkpoints; rerun the same command to continue", file=sys.stderr)
         return 130
