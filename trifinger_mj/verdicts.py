@@ -206,10 +206,9 @@ def restricted_mean_interval(a_times: Sequence[float | None], b_times: Sequence[
     studentized bootstrap's (bootstrap-t, each group resampled on its own), clipped to [-horizon, horizon];
     NaN if neither group varies.
 
-    Why both: capped times are skewed with a mass at the horizon. Simulated at 5 and 10 seeds a group (lognormal
-    times, 1500 trials each), Welch covered only 0.88-0.93 where one group was fast and skewed and the other
-    mostly censored, the bootstrap-t only 0.91-0.92 where a group was near-constant at the horizon; the hull
-    held >= 0.94 in all 20 scenarios (coverage_table keeps the hardest)."""
+    Why both: capped times are skewed with a mass at the horizon, where Welch's interval alone under-covers
+    when one group is fast and the other mostly censored, and the bootstrap-t alone when a group sits at the
+    horizon; their hull holds in every scenario simulated (docs/research_log.md, 2026-12-25)."""
     a, b = _restricted(a_times, horizon), _restricted(b_times, horizon)
     welch = stats.welch(b, a, confidence)
     if math.isnan(welch.low):
@@ -326,11 +325,9 @@ SCENARIOS = [
 def coverage_table(trials: int = 2000, seed: int = 0) -> list[Coverage]:
     """Coverage of the intervals the verdicts read, by simulation, per scenario of SCENARIOS (fixed seeds).
 
-    Measured at 4000 trials: Welch 0.945-0.953 and the one-sample t 0.948-0.951 on normal data, Welch 0.969-0.987
-    on bimodal seeds alike in both groups, the restricted-mean interval 0.946-0.999. Where only one group has
-    failures Welch cannot hold (0.67 at 5 seeds, 0.88 at 10), nor can any t or bootstrap interval: at 5 seeds that
-    group shows no failure a third of the time (0.8^5). A report must show the failed-seed counts beside such a
-    verdict; only a distribution-free bound for [0, 1] outcomes would hold, far wider at these n.
+    Each scenario's `meant_to_hold` says whether its method should reach the nominal coverage; the measured
+    table, and the case no interval can hold (failed seeds in one group only), are in docs/research_log.md
+    (2026-12-25).
     """
     rows = []
     for index, (scenario, n_a, n_b, draw_a, draw_b, truth, interval, meant) in enumerate(SCENARIOS):
