@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -243,14 +244,14 @@ def test_a_run_without_a_switch_has_no_drop():
 
 def test_every_claim_names_conditions_of_the_small_study():
     study = load_study(SMALL)
-    for claim in claims.CLAIMS:
+    for claim in claims.paper_claims():
         assert claim.kind in claims.RULES and claim.endpoint in claims.ENDPOINT_LABELS, claim.number
         for name in (claim.a, claim.b, *(n for _, a, b in claim.secondary for n in (a, b))):
             if name is None:
                 continue
             cond = study.conditions[name]
             assert cond.tasks is None or claim.task in cond.tasks, (claim.number, name)
-    assert len({c.number for c in claims.CLAIMS}) == len(claims.CLAIMS)
+    assert len({c.number for c in claims.paper_claims()}) == len(claims.paper_claims())
 
 
 def test_report_rows_and_figures(synthetic, tmp_path):
@@ -265,8 +266,8 @@ def test_report_rows_and_figures(synthetic, tmp_path):
     assert "Left out, trained to another budget: scratch/seed=5 (25,000 env steps)." in text
     rows = [line for line in text.splitlines() if line.startswith("| ") and line.split("|")[1].strip()[:2].isdigit()
             and line.split("|")[2].strip() in "123"]
-    assert len(rows) == len(claims.CLAIMS)
-    assert sum("not run yet" in r for r in rows) == sum(c.task != "goal" for c in claims.CLAIMS)
+    assert len(rows) == len(claims.paper_claims())
+    assert sum("not run yet" in r for r in rows) == sum(c.task != "goal" for c in claims.paper_claims())
     assert "| two_stage_middle | 1 | 20 k |" in text  # the switch table
     row = next(line for line in text.splitlines() if line.startswith("| two_stage_middle | 1 |"))
     assert "(none of the 5 seeds that dropped recovered)" in row  # 0.6 to 0.1, back to 0.6 only at the end
@@ -280,7 +281,7 @@ def test_report_rows_and_figures(synthetic, tmp_path):
 def test_report_without_results_says_not_run_yet(tmp_path):
     study = load_study(SMALL)
     text = study_report.build_report(study, tmp_path / "nothing", tmp_path / "docs").read_text()
-    assert (f"0 agree, 0 disagree, 0 inconclusive at this scale, 0 not testable as designed, {len(claims.CLAIMS)} "
+    assert (f"0 agree, 0 disagree, 0 inconclusive at this scale, 0 not testable as designed, {len(claims.paper_claims())} "
             "not run yet") in text
 
 
@@ -314,3 +315,34 @@ def test_a_gain_over_a_reference_that_rounds_to_zero_gets_no_share():
     late = stats.welch([0.4, 0.5, 0.3], [0.1, 0.2, 0.3])
     _, effect, _, _ = result_text(claims.Result("late", "whole", "scratch", late, 0.04, 0.2))
     assert "(+100 %)" in effect, effect
+
+
+def test_the_claims_file_reads_as_the_claims(tmp_path):
+    paper = claims.paper_claims()
+    assert len(paper) == 51 and paper[0] == claims.Claim("1", "size", "5.1.1", "Whole-model transfer gives a jump start "
+                                                         "on task 1.", "better", "jump", "whole", "scratch",
+                                                         (("late", "whole", "scratch"),))
+    assert claims.load_claims(claims.PAPER_CLAIMS) == list(paper)
+
+
+@pytest.mark.parametrize("entry, message", [
+    ("{number: '1', task: size, section: '5', text: t, kind: better, endpoint: jump, a: x, b: y, colour: red}",
+     "claim 1: unknown key(s) colour"),
+    ("{number: '1', task: size, section: '5', text: t, kind: best, endpoint: jump, a: x, b: y}",
+     "claim 1: kind='best' is unknown"),
+    ("{number: '1', task: size, section: '5', text: t, kind: better, endpoint: speed, a: x, b: y}",
+     "claim 1: endpoint 'speed' is unknown"),
+    ("{number: '1', task: size, section: '5', text: t, kind: better, a: x, b: y}", "claim 1: missing endpoint"),
+    ("{number: '1', task: size, section: '5', text: t, kind: better, endpoint: jump, a: x, b: y, a: z}",
+     "duplicate key 'a'"),
+])
+def test_a_bad_claim_is_named_with_what_is_wrong(tmp_path, entry, message):
+    path = tmp_path / "claims.yaml"
+    path.write_text(f"claims:\n  - {entry}\n")
+    with pytest.raises(ValueError, match=re.escape(message)):
+        claims.load_claims(path)
+    twice = tmp_path / "twice.yaml"
+    good = "{number: '1', task: size, section: '5', text: t, kind: better, endpoint: jump, a: x, b: y}"
+    twice.write_text(f"claims:\n  - {good}\n  - {good}\n")
+    with pytest.raises(ValueError, match="the number '1' is given twice"):
+        claims.load_claims(twice)

@@ -18,6 +18,7 @@ import pytest
 
 from trifinger_mj import analyze, evaluate
 from trifinger_mj.bench import __main__ as bench
+from trifinger_mj.study import claims
 from trifinger_mj.study import cli as study_cli
 
 from helpers import TINY, hold_lock, run_cli, tree
@@ -156,6 +157,25 @@ def test_a_damaged_export_is_one_line_and_the_report_is_not_written(tiny_study, 
                                                f"--docs={tmp_path / 'docs'}"], tmp_path)
     assert_refused(result, f"cannot build the report from {results}: {path}", tmp_path, before)
     assert result.returncode == 2
+
+
+@pytest.mark.parametrize("damage", ["a duplicate key", "cut short", "foreign bytes"])
+def test_a_damaged_claims_file_is_one_line_and_the_report_is_not_written(tiny_study, tmp_path, monkeypatch, damage):
+    claims_file = tmp_path / "claims.yaml"
+    text = claims.PAPER_CLAIMS.read_bytes()
+    claims_file.write_bytes({"a duplicate key": text.replace(b"    kind: better\n", b"    kind: better\n    kind: matches\n", 1),
+                             "cut short": text[: len(text) // 3], "foreign bytes": DAMAGES["foreign bytes"](text)}[damage])
+    monkeypatch.setattr(claims, "PAPER_CLAIMS", claims_file)
+    claims.paper_claims.cache_clear()
+    results = tmp_path / "results"
+    shutil.copytree(tiny_study[0] / "results", results)
+    before = tree(tmp_path)
+    try:
+        result = run_module("trifinger_mj.study", ["tiny", "--report-only", f"--results={results}",
+                                                   f"--docs={tmp_path / 'docs'}"], tmp_path)
+    finally:
+        claims.paper_claims.cache_clear()
+    assert_refused(result, f"cannot build the report from {results}: {claims_file}", tmp_path, before)
 
 
 def test_extending_past_a_damaged_replay_buffer_keeps_the_finished_run(workspace):

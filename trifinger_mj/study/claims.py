@@ -1,4 +1,5 @@
-"""The paper's section-5 claims, each with one endpoint fixed before the runs, and their verdicts.
+"""The paper's section-5 claims, each with one endpoint fixed before the runs, and their verdicts. The claims
+are data (conf/claims/paper.yaml, read by load_claims); this module gives them their endpoints and rules.
 
 Every claim names the two conditions it compares (the ones the paper names: the 1200 switch where it says 1200,
 policy-only where it says policy-only; no condition is picked by its results) and one primary endpoint. The
@@ -24,15 +25,19 @@ A time to threshold where every seed of a compared condition starts (zero-shot) 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy import stats as scipy_stats
 
 from trifinger_mj import analyze, metrics, stats
+from trifinger_mj.paths import data_dir
+from trifinger_mj.yaml_files import load_yaml
 
 LOWER_IS_BETTER = ("ttt", "drop", "first_drop")
 ENDPOINT_LABELS = {"jump": "zero-shot jump start", "late": "late training curve", "ttt": "time to threshold",
@@ -85,113 +90,58 @@ class Claim:
     note: str = ""
 
 
-def _c(number: str, task: str, section: str, text: str, kind: str, endpoint: str, a: str, b: str | None,
-       secondary: Sequence[tuple[str, str, str | None]] = (), note: str = "") -> Claim:
-    return Claim(number, task, section, text, kind, endpoint, a, b, tuple(secondary), note)
+PAPER_CLAIMS = data_dir("conf") / "claims" / "paper.yaml"
+CLAIM_KEYS = {"number": str, "task": str, "section": str, "text": str, "kind": str, "endpoint": str, "a": str,
+              "b": (str, type(None)), "secondary": list, "note": str}
+REQUIRED_KEYS = ("number", "task", "section", "text", "kind", "endpoint", "a", "b")
+SECONDARY_KEYS = ("endpoint", "a", "b")
 
 
-CLAIMS = [
-    # 5.1.1 fine-tuning within the tasks (Figs 5-7)
-    _c("1", "size", "5.1.1", "Whole-model transfer gives a jump start on task 1.", "better", "jump", "whole",
-       "scratch", [("late", "whole", "scratch")]),
-    _c("2", "size", "5.1.1", "Whole-model transfer converges faster than learning from scratch on task 1.",
-       "better", "ttt", "whole", "scratch"),
-    _c("3", "goal", "5.1.1", "Whole-model transfer gives a jump start on task 2.", "better", "jump", "whole",
-       "scratch"),
-    _c("4", "goal", "5.1.1", "Whole-model transfer converges faster than learning from scratch on task 2.",
-       "better", "ttt", "whole", "scratch"),
-    _c("5", "goal", "5.1.1", "Whole-model transfer reaches a higher asymptote than learning from scratch on task 2.",
-       "better", "late", "whole", "scratch", [("in", "whole", "scratch")]),
-    _c("6", "size", "5.1.1", "Policy-only transfer brings no significant gain on task 1.", "no_gain", "late",
-       "policy", "scratch", [("jump", "policy", "scratch"), ("ttt", "policy", "scratch")]),
-    _c("7", "goal", "5.1.1", "Policy-only transfer brings no significant gain on task 2.", "no_gain", "late",
-       "policy", "scratch", [("jump", "policy", "scratch"), ("ttt", "policy", "scratch")]),
-    _c("8", "mass", "5.1.1", "On task 3 (mass hidden) policy-only transfer does better than whole-model transfer.",
-       "better", "late", "policy", "whole"),
-    _c("9", "mass", "5.1.1", "... and slightly better than the baseline.", "slightly_better", "late", "policy",
-       "scratch"),
-    _c("10", "mass", "5.1.1", "On task 3 whole-model transfer gives a jump start ...", "better", "jump", "whole",
-       "scratch"),
-    _c("11", "mass", "5.1.1", "... then oscillates and ends below the baseline.", "better", "late", "scratch",
-       "whole"),
-    # 5.1.2 across tasks (Fig 8)
-    _c("12", "goal", "5.1.2", "Across-task whole-model fine-tuning (from grasping) performs very similar to "
-       "within-task whole-model fine-tuning on task 2.", "matches", "late", "across_whole", "whole",
-       [("ttt", "across_whole", "whole")]),
-    _c("13", "goal", "5.1.2", "The same holds for policy-only fine-tuning.", "matches", "late", "across_policy",
-       "policy", note="the paper says it of across-task fine-tuning in general; this row extends it to policy-only"),
-    # 5.2 curricula, task 1 (Figs 9-11)
-    _c("14", "size", "5.2", "The 3-stage curriculum boosts learning early on task 1 ...", "better", "early_eval",
-       "three_stage", "scratch", note="on the evaluations during training, which are on the target task"),
-    _c("15", "size", "5.2", "... but not the time to threshold ...", "no_gain", "ttt", "three_stage", "scratch"),
-    _c("16", "size", "5.2", "... nor the asymptotic performance.", "no_gain", "late", "three_stage", "scratch"),
-    _c("17a", "size", "5.2", "Performance drops each time the 3-stage curriculum changes its sub-task on task 1: "
-       "into the intermediate task ...", "drops", "first_drop", "three_stage", None),
-    _c("17b", "size", "5.2", "... and into the advanced task.", "drops", "drop", "three_stage", None),
-    _c("18", "size", "5.2", "The drop is larger for the 2-stage curriculum (switch at 1200) than for the 3-stage.",
-       "better", "drop", "three_stage", "two_stage_middle"),
-    _c("19", "size", "5.2", "The 2-stage switch at 1200 beats the switch at 800 on task 1.", "better", "late",
-       "two_stage_middle", "two_stage_early", [("ttt", "two_stage_middle", "two_stage_early")]),
-    _c("20", "size", "5.2", "The 2-stage switch at 1200 beats the switch at 1800 on task 1.", "better", "late",
-       "two_stage_middle", "two_stage_late", [("ttt", "two_stage_middle", "two_stage_late")]),
-    _c("21", "size", "5.2", "All approaches beat the baseline on task 1 (Fig 11): whole-model fine-tuning.",
-       "better", "late", "whole", "scratch"),
-    _c("22", "size", "5.2", "... the 3-stage curriculum.", "better", "late", "three_stage", "scratch",
-       note="the same comparison as claim 16 with the opposite hypothesis: the paper's Fig 11 and its text disagree, "
-            "and both are tested"),
-    _c("23", "size", "5.2", "... the 2-stage curriculum (switch at 1200).", "better", "late", "two_stage_middle",
-       "scratch", [("ttt", "two_stage_middle", "scratch")]),
-    _c("24", "size", "5.2", "The 2-stage curriculum (1200) is the best strategy on task 1: against fine-tuning.",
-       "better", "late", "two_stage_middle", "whole"),
-    _c("25", "size", "5.2", "... against the 3-stage curriculum.", "better", "late", "two_stage_middle",
-       "three_stage"),
-    # 5.2 curricula, task 2 (Fig 12)
-    _c("26", "goal", "5.2", "On task 2 the 3-stage curriculum outperforms the 2-stage one.", "better", "late",
-       "three_stage", "two_stage_middle", note="the 2-stage switch at 1200, named before the runs"),
-    _c("27", "goal", "5.2", "On task 2 no curriculum improves on the baseline: the 3-stage.", "no_gain", "late",
-       "three_stage", "scratch"),
-    _c("28", "goal", "5.2", "... the 2-stage (1200).", "no_gain", "late", "two_stage_middle", "scratch"),
-    _c("29", "goal", "5.2", "Fine-tuning is the best strategy on task 2: against the 3-stage curriculum.", "better",
-       "late", "whole", "three_stage"),
-    _c("30", "goal", "5.2", "... against the 2-stage curriculum.", "better", "late", "whole", "two_stage_middle"),
-    # 5.2 curricula, task 3 (Fig 13)
-    _c("31", "mass", "5.2", "On task 3 the 2-stage curriculum switching at 400 is the best strategy: against the "
-       "baseline.", "better", "late", "two_stage_400", "scratch", [("ttt", "two_stage_400", "scratch")]),
-    _c("32", "mass", "5.2", "... against fine-tuning (policy-only, the better one on task 3).", "better", "late",
-       "two_stage_400", "policy"),
-    _c("33", "mass", "5.2", "... against the switch at 800.", "better", "late", "two_stage_400", "two_stage_early"),
-    _c("34", "mass", "5.2", "On task 3 the unobserved change brings no performance drop (switch at 400).",
-       "no_drop", "drop", "two_stage_400", None),
-    _c("35a", "mass", "5.2", "On task 3 the 3-stage curriculum's intermediate task at 400 does not improve on the "
-       "2-stage switch at 400 ...", "no_gain", "late", "three_stage", "two_stage_400"),
-    _c("35b", "mass", "5.2", "... nor does it soften the drop into the advanced task.", "no_gain", "drop",
-       "three_stage", "two_stage_400"),
-    _c("36", "mass", "5.2", "The 3-stage curriculum softens the drop against a direct switch at 800 on task 3.",
-       "better", "drop", "three_stage", "two_stage_early"),
-    # 5.3 evaluation (the paper's evaluation figure)
-    _c("37", "size", "5.3", "Transfer generalizes at least as well as the baseline on task 1 (OOD): whole-model.",
-       "not_worse", "ood", "whole", "scratch", [("in", "whole", "scratch")]),
-    _c("38", "size", "5.3", "... the 3-stage curriculum.", "not_worse", "ood", "three_stage", "scratch"),
-    _c("39", "size", "5.3", "The 2-stage curriculum (1200) is the most robust and generalizable on task 1: against "
-       "the baseline.", "better", "ood", "two_stage_middle", "scratch", [("in", "two_stage_middle", "scratch")]),
-    _c("40", "size", "5.3", "... against fine-tuning.", "better", "ood", "two_stage_middle", "whole"),
-    _c("41", "size", "5.3", "... against the 3-stage curriculum.", "better", "ood", "two_stage_middle",
-       "three_stage"),
-    _c("42", "goal", "5.3", "Fine-tuning generalizes at least as well as the baseline on task 2 (OOD).",
-       "not_worse", "ood", "whole", "scratch"),
-    _c("43", "goal", "5.3", "The 3-stage curriculum generalizes better than the baseline on task 2 (OOD).",
-       "better", "ood", "three_stage", "scratch", [("in", "three_stage", "scratch")]),
-    _c("44", "mass", "5.3", "Policy-only fine-tuning generalizes better than the baseline on task 3: "
-       "in distribution.", "better", "in", "policy", "scratch"),
-    _c("45", "mass", "5.3", "... out of distribution.", "better", "ood", "policy", "scratch"),
-    _c("46", "mass", "5.3", "... and better than the 3-stage curriculum: in distribution.", "better", "in", "policy",
-       "three_stage"),
-    _c("47", "mass", "5.3", "... out of distribution.", "better", "ood", "policy", "three_stage"),
-    _c("48", "mass", "5.3", "The 2-stage curriculum (400) generalizes at least as well as the baseline on task 3.",
-       "not_worse", "ood", "two_stage_400", "scratch"),
-    _c("49", "mass", "5.3", "... and so does the 3-stage curriculum (\"all the transfer learning methods\", task 2 "
-       "aside).", "not_worse", "ood", "three_stage", "scratch", [("in", "three_stage", "scratch")]),
-]
+def load_claims(path: Path | None = None) -> list[Claim]:
+    """The claims of a claims file (conf/claims/paper.yaml: a list under `claims:`), checked: every key known
+    and of its type, every kind a rule, every endpoint known, every number once. ValueError names the file,
+    the claim and what is wrong. `path` defaults to the paper's (PAPER_CLAIMS)."""
+    path = PAPER_CLAIMS if path is None else path
+    raw = load_yaml(path)
+    entries = raw.get("claims") if isinstance(raw, dict) else None
+    if not isinstance(entries, list) or not entries:
+        raise ValueError(f"{path}: expected a non-empty list under 'claims:'")
+    found, numbers = [], set()
+    for index, entry in enumerate(entries):
+        where = f"{path}: claim {entry.get('number', index + 1) if isinstance(entry, dict) else index + 1}"
+        if not isinstance(entry, dict):
+            raise ValueError(f"{where}: expected a mapping of {', '.join(CLAIM_KEYS)}")
+        unknown = sorted(set(entry) - set(CLAIM_KEYS))
+        missing = [key for key in REQUIRED_KEYS if key not in entry]
+        if unknown or missing:
+            raise ValueError(f"{where}: " + "; ".join([f"unknown key(s) {', '.join(unknown)}"] * bool(unknown)
+                                                      + [f"missing {', '.join(missing)}"] * bool(missing))
+                             + f" (keys: {', '.join(CLAIM_KEYS)})")
+        for key, kind in CLAIM_KEYS.items():
+            if key in entry and not isinstance(entry[key], kind):
+                raise ValueError(f"{where}: {key}={entry[key]!r} has the wrong type")
+        if entry["kind"] not in RULES:
+            raise ValueError(f"{where}: kind={entry['kind']!r} is unknown; allowed: {', '.join(RULES)}")
+        secondary = []
+        for item in entry.get("secondary", []):
+            if not isinstance(item, dict) or set(item) != set(SECONDARY_KEYS):
+                raise ValueError(f"{where}: a secondary comparison needs exactly {', '.join(SECONDARY_KEYS)}")
+            secondary.append((item["endpoint"], item["a"], item["b"]))
+        for endpoint in [entry["endpoint"], *(e for e, _, _ in secondary)]:
+            if endpoint not in ENDPOINT_LABELS:
+                raise ValueError(f"{where}: endpoint {endpoint!r} is unknown; allowed: {', '.join(ENDPOINT_LABELS)}")
+        if entry["number"] in numbers:
+            raise ValueError(f"{where}: the number {entry['number']!r} is given twice")
+        numbers.add(entry["number"])
+        found.append(Claim(entry["number"], entry["task"], entry["section"], entry["text"], entry["kind"],
+                           entry["endpoint"], entry["a"], entry["b"], tuple(secondary), entry.get("note", "")))
+    return found
+
+
+@functools.cache
+def paper_claims() -> tuple[Claim, ...]:
+    """The paper's section-5 claims (PAPER_CLAIMS), read once."""
+    return tuple(load_claims())
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -617,7 +617,7 @@ def _load(study: Study, results_dir: Path,
 
 
 def _judge(study: Study, tasks: dict[str, TaskData]) -> list[claims.Judged]:
-    judged = [c for c in claims.CLAIMS if c.task in study.tasks]
+    judged = [c for c in claims.paper_claims() if c.task in study.tasks]
     return claims.judge_all(judged, {t: d.endpoints for t, d in tasks.items()}, study.conditions, study.report)
 
 
@@ -626,8 +626,9 @@ def build_report(study: Study, results_dir: Path, docs_dir: Path, stale: dict[st
     (study.state.stale_exports); returns the report's path."""
     results_dir, docs_dir = Path(results_dir), Path(docs_dir)
     tasks, pretrain = _load(study, results_dir, stale)
+    judged = _judge(study, tasks)  # everything read (the claims too) before any figure is written
     figs = figures(study, tasks, docs_dir)
-    text = render(study, results_dir, tasks, pretrain, _judge(study, tasks), figs, stale)
+    text = render(study, results_dir, tasks, pretrain, judged, figs, stale)
     path = docs_dir / f"{study.report_name}.md"
     path.parent.mkdir(parents=True, exist_ok=True)
     if not path.exists() or path.read_text() != text:
