@@ -22,8 +22,8 @@ from trifinger_mj.agent.replay import Batch
 from trifinger_mj.config import TrainConfig
 from trifinger_mj.env import EnvBatch, PhysicsError
 from trifinger_mj.run_lock import RunLock
-from trifinger_mj.training import (EXIT_CODE_PREEMPTED, Run, TrainingError, last_good_checkpoint, learn,
-                                   stop_signals)
+from trifinger_mj.run_files import last_good_checkpoint
+from trifinger_mj.training import EXIT_CODE_PREEMPTED, Run, TrainingError, learn, stop_signals
 
 
 def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[str | Path],

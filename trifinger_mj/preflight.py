@@ -31,8 +31,8 @@ from trifinger_mj.agent.checkpoint import read_extra
 from trifinger_mj.config import TrainConfig, changed_settings, config_from_dict, config_to_dict
 from trifinger_mj.paths import FolderError, check_creatable
 from trifinger_mj.run_lock import RunFolderBusy, check_free
-from trifinger_mj.training import (RunSettingsError, UnreadableCheckpoint, check_logs, check_replay, is_finished,
-                                   read_summary)
+from trifinger_mj.run_files import UnreadableCheckpoint, check_logs, check_replay, is_finished, read_summary
+from trifinger_mj.training import RunSettingsError
 from trifinger_mj.transfer import apply_transfer
 
 # What Hydra writes into a job's folder before the task function runs.

@@ -24,7 +24,8 @@ from trifinger_mj.paths import data_dir
 from trifinger_mj.preflight import check_run_folders, member_configs, member_dirs, refuse, remove_new_job_dir
 from trifinger_mj.run_lock import RunFolderBusy
 from trifinger_mj.population_training import train_population
-from trifinger_mj.training import RunSettingsError, TrainingError, UnreadableCheckpoint, last_good_checkpoint, train
+from trifinger_mj.run_files import UnreadableCheckpoint, last_good_checkpoint
+from trifinger_mj.training import RunSettingsError, TrainingError, train
 
 
 MAX_DIRNAME = 200
