@@ -31,7 +31,7 @@ from trifinger_mj.agent.checkpoint import read_extra
 from trifinger_mj.config import TrainConfig, changed_settings, config_from_dict, config_to_dict
 from trifinger_mj.paths import FolderError, check_creatable
 from trifinger_mj.run_lock import RunFolderBusy, check_free
-from trifinger_mj.run_files import UnreadableCheckpoint, check_logs, check_replay, is_finished, read_summary
+from trifinger_mj.run_files import UnreadableCheckpoint, check_logs, is_finished, read_replay, read_summary
 from trifinger_mj.training import RunSettingsError
 from trifinger_mj.transfer import apply_transfer
 
@@ -123,7 +123,7 @@ def check_run_folders(configs: list[TrainConfig], run_dirs: list[Path]) -> None:
                 raise RunSettingsError(f"{run_dir} holds a run with other settings ({', '.join(changed)}); resume it "
                                        "with its own settings or train into another out_dir")
             if config.save_replay and replay.exists():
-                check_replay(replay)
+                read_replay(replay, mmap=True)
             check_logs(run_dir)
 
 

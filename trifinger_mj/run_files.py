@@ -40,18 +40,11 @@ def read_summary(path: Path) -> dict[str, Any]:
                                "checkpoints/latest.pt")
 
 
-def read_replay(path: Path) -> dict[str, Any]:
-    """A run's saved replay buffer (checkpoints/replay.pt), read whole; UnreadableCheckpoint if it is damaged."""
+def read_replay(path: Path, mmap: bool = False) -> dict[str, Any]:
+    """A run's saved replay buffer (checkpoints/replay.pt); UnreadableCheckpoint if it is damaged. With `mmap`
+    its arrays are mapped, not read: the cheap check preflight makes before a resume."""
     try:
-        return read_replay_state(path)
-    except ValueError as err:
-        raise UnreadableCheckpoint(f"{err}; {REPLAY_ADVICE}") from None
-
-
-def check_replay(path: Path) -> None:
-    """UnreadableCheckpoint if the replay buffer at `path` is damaged; maps its arrays instead of reading them."""
-    try:
-        read_replay_state(path, mmap=True)
+        return read_replay_state(path, mmap=mmap)
     except ValueError as err:
         raise UnreadableCheckpoint(f"{err}; {REPLAY_ADVICE}") from None
 

@@ -56,8 +56,6 @@ def main(argv: list[str] | None = None) -> int:
             taken = acquire_locks(study_locks(plan)[1:])
             try:
                 path = report.build_report(study, results_dir, args.docs, stale_exports(plan))
-            except ValueError as err:  # a damaged export: the file and what is wrong with it
-                raise StudyError(f"cannot build the report from {results_dir}: {err}") from None
             finally:
                 release_locks(taken)
             print(f"report: {path} (from {results_dir})")

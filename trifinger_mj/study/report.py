@@ -15,7 +15,7 @@ import numpy as np
 
 from trifinger_mj import analyze, stats
 from trifinger_mj.study import claims
-from trifinger_mj.study.definition import Study, load_study, strategy_of, study_path
+from trifinger_mj.study.definition import Study, StudyError, load_study, strategy_of, study_path
 from trifinger_mj.yaml_files import load_yaml
 
 TASK_TITLES = {"size": "task 1 (random size)", "goal": "task 2 (random goal)", "mass": "task 3 (random mass, hidden)"}
@@ -623,10 +623,14 @@ def _judge(study: Study, tasks: dict[str, TaskData]) -> list[claims.Judged]:
 
 def build_report(study: Study, results_dir: Path, docs_dir: Path, stale: dict[str, str] | None = None) -> Path:
     """Write <docs_dir>/<report name>.md and its figures from the exported results, less the `stale` ones
-    (study.state.stale_exports); returns the report's path."""
+    (study.state.stale_exports); returns the report's path. StudyError, with nothing written, if an export or
+    the claims file cannot be read."""
     results_dir, docs_dir = Path(results_dir), Path(docs_dir)
-    tasks, pretrain = _load(study, results_dir, stale)
-    judged = _judge(study, tasks)  # everything read (the claims too) before any figure is written
+    try:  # everything read (the claims too) before any figure is written
+        tasks, pretrain = _load(study, results_dir, stale)
+        judged = _judge(study, tasks)
+    except ValueError as err:  # a damaged export or claims file: the file and what is wrong with it
+        raise StudyError(f"cannot build the report from {results_dir}: {err}") from None
     figs = figures(study, tasks, docs_dir)
     text = render(study, results_dir, tasks, pretrain, judged, figs, stale)
     path = docs_dir / f"{study.report_name}.md"

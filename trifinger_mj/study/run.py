@@ -14,7 +14,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, NamedTuple
 
 from trifinger_mj.lifetime import alive, child_env
 from trifinger_mj.provenance import study_env
@@ -379,36 +379,38 @@ def study_locks(plan: Plan) -> list[tuple[Path, str]]:
              f"writing {plan.docs_dir / plan.study.report_name}.md")]
 
 
-def acquire_locks(locks: list[tuple[Path, str]]) -> list[Path]:
+class HeldLocks(NamedTuple):
+    files: list[Path]  # the lock files taken
+    made: list[Path]  # the folders made for them, innermost first
+
+
+def acquire_locks(locks: list[tuple[Path, str]]) -> HeldLocks:
     """Take every lock or none: StudyError naming the process that holds one (checked for all before any folder
-    is made), or a folder that cannot be made. Returns the lock files, then the folders made for them (which
-    release_locks removes again where nothing else was written into them)."""
+    is made), or a folder that cannot be made."""
     for path, doing in locks:
         pid = _holder(path)
         if pid is not None:
             raise StudyError(f"another study process (pid {pid}) is {doing}; wait for it, or use --status")
-    taken: list[Path] = []
+    held = HeldLocks([], [])
     try:
         for path, doing in locks:
             missing = [p for p in (path.parent, *path.parent.parents) if not p.exists()]
             _acquire(path, doing)
-            taken += [path, *missing]
+            held.files.append(path)
+            held.made.extend(missing)
     except BaseException:
-        release_locks(taken)
+        release_locks(held)
         raise
-    return taken
+    return held
 
 
-def release_locks(taken: Iterable[Path]) -> None:
-    """Remove the lock files and, innermost first, the folders made for them that are still empty."""
-    taken = list(taken)
-    for path in taken:
-        if path.name.endswith(STUDY_LOCK):
-            path.unlink(missing_ok=True)
-    for path in taken:
-        if not path.name.endswith(STUDY_LOCK):
-            with contextlib.suppress(OSError):  # not empty: a run, an export or a report went into it
-                path.rmdir()
+def release_locks(held: HeldLocks) -> None:
+    """Remove the lock files, then the folders made for them that are still empty."""
+    for path in held.files:
+        path.unlink(missing_ok=True)
+    for path in held.made:
+        with contextlib.suppress(OSError):  # not empty: a run, an export or a report went into it
+            path.rmdir()
 
 
 def _holder(lock: Path) -> int | None:
@@ -468,8 +470,8 @@ def run_study(plan: Plan, runs: list[RunSpec]) -> int:
             try:
                 path = report.build_report(plan.study, plan.results_dir, plan.docs_dir, stale_exports(plan))
                 print(f"report: {path}")
-            except ValueError as err:  # a damaged export: the file and what is wrong with it
-                problems.append(f"cannot build the report from {plan.results_dir}: {err}")
+            except StudyError as err:  # a damaged export or claims file
+                problems.append(str(err))
         print(summary_text(plan, runs), flush=True)
     finally:
         for s, handler in previous.items():
